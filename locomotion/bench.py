@@ -1,0 +1,136 @@
+"""Benchmark the shipped walker on flat ground: tracking, falls, gait contacts, throughput.
+
+    python -m locomotion.bench [--walker PATH] [--envs 128] [--seconds 20] [--json]
+
+Seeded. Every env runs one 20 s episode with commands resampled every 4 s from the
+training distribution and random pushes; domain randomisation and sensor noise stay on.
+Tracking RMSEs are *steady state*: the first `--settle` seconds after each command switch
+are excluded (the transient is reported separately as `*_rmse_all`), as REFERENCE.md
+advises. Contact match: the fraction of foot-steps where measured contact (force > 1 N)
+equals the gait clock's desired contact. `throughput_ratio` is the full env step rate
+(policy + physics + observations + rewards) over the raw `mujoco.rollout` rate with the
+same models, envs, threads and states, measured in the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from locomotion import commands as cmds
+from locomotion import constants as C
+from locomotion.config import from_dict
+from locomotion.env import WalkerEnvCfg, WalkerVecEnv
+from locomotion.policy import load_walker
+
+TRACKED = {"vx": "vx", "vy": "vy", "yaw": "wz", "height": "body_height", "pitch": "pitch"}
+
+
+def run_bench(walker_path: str | None = None, num_envs: int = 128, seconds: float = 20.0, settle_s: float = 1.0,
+              seed: int = 0, threads: int = 2, resample_s: float = 4.0, progress: bool = True) -> dict:
+    policy = load_walker(walker_path)
+    trained = dict(getattr(policy, "env_cfg", {}).get("env", {}))
+    trained.update(num_envs=num_envs, num_threads=threads, seed=seed, episode_length_s=seconds,
+                   command_resample_s=resample_s, push_interval_s=5.0, standing_prob=0.05)
+    cfg = from_dict(WalkerEnvCfg, {k: v for k, v in trained.items()
+                                   if k in {f.name for f in dataclasses.fields(WalkerEnvCfg)}})
+    torch.manual_seed(seed)
+    env = WalkerVecEnv(cfg)
+    steps = int(round(seconds / C.CONTROL_DT))
+    settle = int(round(settle_s / C.CONTROL_DT))
+    errors: dict[str, list[np.ndarray]] = {k: [] for k in TRACKED}
+    steady_masks: list[np.ndarray] = []
+    match_by_gait: dict[str, list[float]] = {g: [] for g in cmds.GAITS}
+    fell = np.zeros(num_envs, dtype=bool)
+    alive = np.ones(num_envs, dtype=bool)  # still in its first episode
+    since_switch = np.zeros(num_envs, dtype=np.int64)
+    prev_cmd = env.commands.copy()
+    obs = env.get_observations()
+    step_time = 0.0
+    for _ in tqdm(range(steps), desc="bench", unit="step", disable=not progress):
+        t0 = time.perf_counter()
+        with torch.inference_mode():
+            actions = policy(obs["policy"])
+        obs, _, dones, extras = env.step(actions)
+        step_time += time.perf_counter() - t0
+        dones = dones.numpy()
+        time_outs = extras["time_outs"].numpy()
+        fell |= alive & dones & ~time_outs
+        alive &= ~dones
+        # measure on the post-step state of envs that did not just reset
+        kin, cmd = env.kin, env.commands
+        valid = alive.copy()
+        changed = np.any(np.abs(cmd - prev_cmd) > 1e-9, axis=1)
+        since_switch = np.where(changed, 0, since_switch + 1)
+        prev_cmd = cmd.copy()
+        measured = {"vx": kin.lin_vel_yaw[:, 0], "vy": kin.lin_vel_yaw[:, 1], "yaw": kin.yaw_rate,
+                    "height": kin.base_pos[:, 2], "pitch": kin.pitch}
+        for key, dim in TRACKED.items():
+            errors[key].append(np.where(valid, measured[key] - cmd[:, cmds.IDX[dim]], np.nan))
+        steady = valid & (since_switch >= settle)
+        steady_masks.append(steady)
+        contact_ok = ((kin.foot_force > 1.0) == (env.desired_contact > 0.5)).mean(axis=1)
+        for g, offsets in cmds.GAITS.items():
+            sel = steady & np.all(np.isclose(cmd[:, list(cmds.GAIT_DIMS)], offsets), axis=1)
+            if sel.any():
+                match_by_gait[g].extend(contact_ok[sel].tolist())
+    env_steps_per_s = steps * num_envs / step_time
+
+    # Raw physics limit: the same rollout call, models, states and controls, nothing else.
+    control = np.repeat((C.DEFAULT_JOINT_POS + cfg.action_scale * env.actions)[:, None, :], C.DECIMATION, axis=1)
+    state = env.state.copy()
+    reps = 100
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        env._rollout.rollout(env.models, env._datas, state, control, nstep=C.DECIMATION, skip_checks=True,
+                             state=env._out_state, sensordata=env._out_sensor)
+    physics_limit = reps * num_envs / (time.perf_counter() - t0)
+
+    steady_all = np.array(steady_masks)
+    result: dict = {}
+    for key in TRACKED:
+        e = np.array(errors[key])
+        result[f"{key}_rmse"] = float(np.sqrt(np.nanmean(np.where(steady_all, e, np.nan) ** 2)))
+        result[f"{key}_rmse_all"] = float(np.sqrt(np.nanmean(e**2)))
+    result["fall_rate"] = float(fell.mean())
+    result["falls"] = int(fell.sum())
+    result["episodes"] = num_envs
+    result["gait_contact_match"] = {g: (float(np.mean(v)) if v else None) for g, v in match_by_gait.items()}
+    result["trot_contact_match"] = result["gait_contact_match"]["trot"]
+    result["env_steps_per_s"] = float(env_steps_per_s)
+    result["physics_steps_per_s_limit"] = float(physics_limit)
+    result["throughput_ratio"] = float(env_steps_per_s / physics_limit)
+    result["instability_resets"] = int(env.instability_resets)
+    result["settle_s"] = settle_s
+    result["num_envs"], result["threads"], result["seed"] = num_envs, threads, seed
+    result["train_info"] = getattr(policy, "train_info", {})
+    return result
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--walker", default=None)
+    parser.add_argument("--envs", type=int, default=128)
+    parser.add_argument("--seconds", type=float, default=20.0)
+    parser.add_argument("--settle", type=float, default=1.0)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    args = parser.parse_args(argv)
+    result = run_bench(args.walker, args.envs, args.seconds, args.settle, args.seed, args.threads,
+                       progress=not args.json)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        for k, v in result.items():
+            print(f"{k:>28}: {v}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,46 @@
+import numpy as np
+import pytest
+
+from locomotion import commands as cmds
+
+
+def test_layout_matches_the_paper():
+    assert cmds.COMMAND_NAMES == ("vx", "vy", "wz", "theta1", "theta2", "theta3", "step_frequency", "body_height",
+                                  "pitch", "stance_width", "foot_swing_height", "terminate")
+    assert cmds.COMMAND_DIM == 12
+
+
+def test_clipping_clips_snaps_and_counts():
+    clip = cmds.CommandClipper()
+    cmd = cmds.make_command("trot", vx=3.0, pitch=-2.0)
+    cmd[cmds.IDX["theta2"]] = 0.3  # not a valid gait offset
+    out = clip(cmd)
+    assert out[cmds.IDX["vx"]] == cmds.COMMAND_HIGH[cmds.IDX["vx"]]
+    assert out[cmds.IDX["pitch"]] == cmds.COMMAND_LOW[cmds.IDX["pitch"]]
+    assert out[cmds.IDX["theta2"]] == 0.5
+    assert clip.num_clipped == 1 and clip.num_commands == 1
+    assert clip.clipped_per_dim[cmds.IDX["vx"]] == 1
+    clip(cmds.make_command("trot", vx=0.2))
+    assert clip.num_clipped == 1 and clip.num_commands == 2
+
+
+def test_bad_commands_are_errors():
+    with pytest.raises(ValueError, match="last dimension"):
+        cmds.CommandClipper()(np.zeros(11))
+    with pytest.raises(ValueError, match="NaN"):
+        cmds.CommandClipper()(np.full(12, np.nan))
+    with pytest.raises(ValueError, match="unknown gait"):
+        cmds.make_command("gallop")
+
+
+def test_normalisation_round_trip():
+    rng = np.random.default_rng(0)
+    x = rng.uniform(cmds.COMMAND_LOW, cmds.COMMAND_HIGH, (100, 12))
+    n = cmds.normalize(x)
+    assert n.min() >= -1 and n.max() <= 1
+    np.testing.assert_allclose(cmds.denormalize(n), x, atol=1e-12)
+
+
+def test_gait_names():
+    for g in cmds.GAITS:
+        assert cmds.gait_name(cmds.make_command(g)) == g

@@ -1,0 +1,61 @@
+from dataclasses import dataclass, field
+
+import pytest
+
+from locomotion.config import ConfigError, apply_overrides, from_dict, load_config
+from locomotion.env import WalkerEnvCfg
+from locomotion.train import WalkerConfig
+
+
+@dataclass
+class Inner:
+    a: int = 1
+    b: list[float] = field(default_factory=lambda: [1.0])
+
+
+@dataclass
+class Outer:
+    inner: Inner = field(default_factory=Inner)
+    name: str = "x"
+
+
+def test_unknown_key_is_an_error():
+    with pytest.raises(ConfigError, match="unknown key"):
+        from_dict(Outer, {"inner": {"c": 3}})
+
+
+def test_wrong_type_is_an_error():
+    with pytest.raises(ConfigError, match="inner.a"):
+        from_dict(Outer, {"inner": {"a": "three"}})
+    with pytest.raises(ConfigError, match="expected an integer"):
+        from_dict(Outer, {"inner": {"a": True}})
+
+
+def test_int_is_accepted_as_float_and_lists_are_checked():
+    cfg = from_dict(Outer, {"inner": {"b": [1, 2.5]}})
+    assert cfg.inner.b == [1.0, 2.5]
+    with pytest.raises(ConfigError):
+        from_dict(Outer, {"inner": {"b": ["a"]}})
+
+
+def test_overrides_parse_yaml_values():
+    data = apply_overrides({}, ["inner.a=5", "name=hello"])
+    cfg = from_dict(Outer, data)
+    assert cfg.inner.a == 5 and cfg.name == "hello"
+    with pytest.raises(ConfigError):
+        apply_overrides({}, ["no_equals_sign"])
+
+
+def test_shipped_walker_configs_load(tmp_path):
+    for name in ("walker", "walker_quick"):
+        cfg = load_config(WalkerConfig, f"configs/{name}.yaml")
+        assert isinstance(cfg.env, WalkerEnvCfg)
+    with pytest.raises(ConfigError, match="unknown key"):
+        load_config(WalkerConfig, "configs/walker.yaml", ["env.not_a_key=1"])
+    with pytest.raises(ConfigError, match="not found"):
+        load_config(WalkerConfig, tmp_path / "missing.yaml")
+
+
+def test_bad_values_are_rejected():
+    with pytest.raises(ConfigError, match="gait"):
+        from_dict(WalkerEnvCfg, {"gait_probs": {"gallop": 1.0}})
