@@ -218,14 +218,17 @@ class WalkerVecEnv(VecEnv):
         """Run DECIMATION physics steps for all envs; reset and count the unstable ones."""
         targets = C.DEFAULT_JOINT_POS + self.cfg.action_scale * self.actions
         control = np.repeat(targets[:, None, :], C.DECIMATION, axis=1)
+        expected_time = self.state[:, 0] + C.DECIMATION * C.SIM_DT
         self._rollout.rollout(self.models, self._datas, self.state, control, nstep=C.DECIMATION,
                               skip_checks=True, state=self._out_state, sensordata=self._out_sensor)
         self.state = self._out_state[:, -1].copy()
+        # MuJoCo resets a diverging simulation itself (time restarts): treat that as unstable too.
+        mujoco_reset = np.abs(self.state[:, 0] - expected_time) > 0.5 * C.SIM_DT
         self.sensordata = self._out_sensor[:, -1].copy()
         # contact forces: mean over the substeps (less noisy than the last one)
         self.sensordata[:, 0:4] = self._out_sensor[:, :, 0:4].mean(axis=1)
         qvel = self.state[:, self._qvel_slice]
-        unstable = ~np.isfinite(self.state).all(axis=1) | ~np.isfinite(self.sensordata).all(axis=1)
+        unstable = mujoco_reset | ~np.isfinite(self.state).all(axis=1) | ~np.isfinite(self.sensordata).all(axis=1)
         unstable |= (np.abs(np.nan_to_num(qvel, nan=1e9)) > self.cfg.max_joint_velocity).any(axis=1)
         if unstable.any():
             ids = np.nonzero(unstable)[0]

@@ -68,7 +68,7 @@ def plot_tracking(log: dict[str, np.ndarray], path: Path, script=SCRIPT) -> None
     measured = {"vx": log["vx"], "vy": log["vy"], "wz": log["wz"], "body_height": log["height"],
                 "pitch": log["pitch"]}
     fig, axes = plt.subplots(len(rows), 1, figsize=(11, 11), sharex=True)
-    for ax, (key, label) in zip(axes, rows):
+    for ax, (key, label) in zip(axes, rows, strict=True):
         ax.plot(log["t"], log["cmd"][:, cmds.IDX[key]], "k--", label="commanded")
         ax.plot(log["t"], measured[key], "C0", label="measured")
         ax.set_ylabel(label)

@@ -37,7 +37,7 @@ class WalkerPolicy(nn.Module):
             raise ValueError(f"unknown activation {activation!r}")
         layers: list[nn.Module] = []
         dims = [obs_dim, *hidden_dims]
-        for a, b in zip(dims[:-1], dims[1:]):
+        for a, b in zip(dims[:-1], dims[1:], strict=True):
             layers += [nn.Linear(a, b), acts[activation]()]
         layers.append(nn.Linear(dims[-1], C.NUM_JOINTS))
         self.mlp = nn.Sequential(*layers)

@@ -75,3 +75,18 @@ def test_gait_clock_trot_pairs_diagonals():
     assert abs(ph[0] - ph[1]) == pytest.approx(0.5)
     dc = K.desired_contact(np.array([[0.25, 0.75]]))
     assert dc[0, 0] > 0.99 and dc[0, 1] < 0.01
+
+
+def test_gymnasium_single_env():
+    import gymnasium as gym
+
+    import locomotion.gym_env  # noqa: F401  (registers the id)
+
+    env = gym.make("QuartWalker-v0", seed=0)
+    obs, info = env.reset(seed=5)
+    assert obs.shape == env.observation_space.shape and info["command"].shape == (12,)
+    obs2, rew, term, trunc, info = env.step(env.action_space.sample() * 0.0)
+    assert np.isfinite(rew) and obs2.dtype == np.float32
+    again, _ = env.reset(seed=5)
+    np.testing.assert_array_equal(obs, again)
+    assert env.render().shape == (240, 320, 3)
