@@ -19,5 +19,14 @@ from locomotion.policy import CheckpointError, WalkerPolicy, load_walker  # noqa
 from locomotion.robot import build_scene, compile_scene  # noqa: E402
 from locomotion.world import RobotState, WalkerWorld  # noqa: E402
 
-__all__ = ["commands", "constants", "CheckpointError", "WalkerPolicy", "load_walker", "build_scene",
-           "compile_scene", "RobotState", "WalkerWorld"]
+__all__ = [
+    "commands",
+    "constants",
+    "CheckpointError",
+    "WalkerPolicy",
+    "load_walker",
+    "build_scene",
+    "compile_scene",
+    "RobotState",
+    "WalkerWorld",
+]

@@ -32,14 +32,30 @@ from locomotion.policy import load_walker
 TRACKED = {"vx": "vx", "vy": "vy", "yaw": "wz", "height": "body_height", "pitch": "pitch"}
 
 
-def run_bench(walker_path: str | None = None, num_envs: int = 128, seconds: float = 20.0, settle_s: float = 1.0,
-              seed: int = 0, threads: int = 2, resample_s: float = 4.0, progress: bool = True) -> dict:
+def run_bench(
+    walker_path: str | None = None,
+    num_envs: int = 128,
+    seconds: float = 20.0,
+    settle_s: float = 1.0,
+    seed: int = 0,
+    threads: int = 2,
+    resample_s: float = 4.0,
+    progress: bool = True,
+) -> dict:
     policy = load_walker(walker_path)
     trained = dict(getattr(policy, "env_cfg", {}).get("env", {}))
-    trained.update(num_envs=num_envs, num_threads=threads, seed=seed, episode_length_s=seconds,
-                   command_resample_s=resample_s, push_interval_s=5.0, standing_prob=0.05)
-    cfg = from_dict(WalkerEnvCfg, {k: v for k, v in trained.items()
-                                   if k in {f.name for f in dataclasses.fields(WalkerEnvCfg)}})
+    trained.update(
+        num_envs=num_envs,
+        num_threads=threads,
+        seed=seed,
+        episode_length_s=seconds,
+        command_resample_s=resample_s,
+        push_interval_s=5.0,
+        standing_prob=0.05,
+    )
+    cfg = from_dict(
+        WalkerEnvCfg, {k: v for k, v in trained.items() if k in {f.name for f in dataclasses.fields(WalkerEnvCfg)}}
+    )
     torch.manual_seed(seed)
     env = WalkerVecEnv(cfg)
     steps = int(round(seconds / C.CONTROL_DT))
@@ -69,8 +85,13 @@ def run_bench(walker_path: str | None = None, num_envs: int = 128, seconds: floa
         changed = np.any(np.abs(cmd - prev_cmd) > 1e-9, axis=1)
         since_switch = np.where(changed, 0, since_switch + 1)
         prev_cmd = cmd.copy()
-        measured = {"vx": kin.lin_vel_yaw[:, 0], "vy": kin.lin_vel_yaw[:, 1], "yaw": kin.yaw_rate,
-                    "height": kin.base_pos[:, 2], "pitch": kin.pitch}
+        measured = {
+            "vx": kin.lin_vel_yaw[:, 0],
+            "vy": kin.lin_vel_yaw[:, 1],
+            "yaw": kin.yaw_rate,
+            "height": kin.base_pos[:, 2],
+            "pitch": kin.pitch,
+        }
         for key, dim in TRACKED.items():
             errors[key].append(np.where(valid, measured[key] - cmd[:, cmds.IDX[dim]], np.nan))
         steady = valid & (since_switch >= settle)
@@ -88,8 +109,16 @@ def run_bench(walker_path: str | None = None, num_envs: int = 128, seconds: floa
     reps = 100
     t0 = time.perf_counter()
     for _ in range(reps):
-        env._rollout.rollout(env.models, env._datas, state, control, nstep=C.DECIMATION, skip_checks=True,
-                             state=env._out_state, sensordata=env._out_sensor)
+        env._rollout.rollout(
+            env.models,
+            env._datas,
+            state,
+            control,
+            nstep=C.DECIMATION,
+            skip_checks=True,
+            state=env._out_state,
+            sensordata=env._out_sensor,
+        )
     physics_limit = reps * num_envs / (time.perf_counter() - t0)
 
     steady_all = np.array(steady_masks)
@@ -123,8 +152,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
-    result = run_bench(args.walker, args.envs, args.seconds, args.settle, args.seed, args.threads,
-                       progress=not args.json)
+    result = run_bench(
+        args.walker, args.envs, args.seconds, args.settle, args.seed, args.threads, progress=not args.json
+    )
     if args.json:
         print(json.dumps(result))
     else:

@@ -61,8 +61,7 @@ def _check_value(value: Any, hint: Any, where: str) -> Any:
             raise ConfigError(f"{where}: expected a mapping, got {value!r}")
         key_t, val_t = get_args(hint) or (Any, Any)
         return {
-            _check_value(k, key_t, f"{where}.<key>"): _check_value(v, val_t, f"{where}.{k}")
-            for k, v in value.items()
+            _check_value(k, key_t, f"{where}.<key>"): _check_value(v, val_t, f"{where}.{k}") for k, v in value.items()
         }
     if origin is typing.Literal:
         if value not in get_args(hint):
@@ -116,6 +115,7 @@ def from_dict(cls: type[T], data: dict[str, Any], where: str = "config") -> T:
 
 def to_dict(cfg: Any) -> dict[str, Any]:
     """Plain-dict (YAML/JSON-safe) view of a config dataclass."""
+
     def convert(v: Any) -> Any:
         if dataclasses.is_dataclass(v):
             return {f.name: convert(getattr(v, f.name)) for f in dataclasses.fields(v)}

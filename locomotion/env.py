@@ -71,8 +71,7 @@ class WalkerEnvCfg:
     command_resample_s: float = 10.0
     standing_prob: float = 0.1
     nominal_posture_prob: float = 0.3
-    gait_probs: dict[str, float] = field(
-        default_factory=lambda: {"trot": 0.7, "pronk": 0.1, "bound": 0.1, "pace": 0.1})
+    gait_probs: dict[str, float] = field(default_factory=lambda: {"trot": 0.7, "pronk": 0.1, "bound": 0.1, "pace": 0.1})
     friction_range: tuple[float, float] = (0.5, 1.25)
     added_mass_range: tuple[float, float] = (-1.0, 2.0)
     motor_strength_range: tuple[float, float] = (0.9, 1.1)
@@ -169,6 +168,8 @@ class WalkerVecEnv(VecEnv):
         if a.shape != (self.num_envs, self.num_actions):
             raise ValueError(f"actions must have shape {(self.num_envs, self.num_actions)}, got {a.shape}")
         a = np.nan_to_num(a, nan=0.0)
+        # the runner may rewrite episode_length_buf (init_at_random_ep_len): honour it
+        self._episode_steps = self.episode_length_buf.cpu().numpy().astype(np.int64).copy()
         self.last_actions = self.actions
         self.actions = np.clip(a, -self.cfg.action_clip, self.cfg.action_clip)
         self.last_joint_vel = self.kin.joint_vel.copy()
@@ -219,8 +220,16 @@ class WalkerVecEnv(VecEnv):
         targets = C.DEFAULT_JOINT_POS + self.cfg.action_scale * self.actions
         control = np.repeat(targets[:, None, :], C.DECIMATION, axis=1)
         expected_time = self.state[:, 0] + C.DECIMATION * C.SIM_DT
-        self._rollout.rollout(self.models, self._datas, self.state, control, nstep=C.DECIMATION,
-                              skip_checks=True, state=self._out_state, sensordata=self._out_sensor)
+        self._rollout.rollout(
+            self.models,
+            self._datas,
+            self.state,
+            control,
+            nstep=C.DECIMATION,
+            skip_checks=True,
+            state=self._out_state,
+            sensordata=self._out_sensor,
+        )
         self.state = self._out_state[:, -1].copy()
         # MuJoCo resets a diverging simulation itself (time restarts): treat that as unstable too.
         mujoco_reset = np.abs(self.state[:, 0] - expected_time) > 0.5 * C.SIM_DT
@@ -248,8 +257,9 @@ class WalkerVecEnv(VecEnv):
         self._update_kinematics()
 
     def _update_kinematics(self) -> None:
-        self.kin = K.compute_kinematics(self.state[:, self._qpos_slice], self.state[:, self._qvel_slice],
-                                        self.sensordata)
+        self.kin = K.compute_kinematics(
+            self.state[:, self._qpos_slice], self.state[:, self._qvel_slice], self.sensordata
+        )
         self.phases = K.foot_phases(self.gait_index, self.commands)
         self.desired_contact = K.desired_contact(self.phases, self.cfg.kappa)
 
@@ -320,7 +330,7 @@ class WalkerVecEnv(VecEnv):
     # ------------------------------------------------------------------ rewards
     @classmethod
     def reward_names(cls) -> list[str]:
-        return sorted(n[len("_reward_"):] for n in dir(cls) if n.startswith("_reward_"))
+        return sorted(n[len("_reward_") :] for n in dir(cls) if n.startswith("_reward_"))
 
     def _compute_rewards(self) -> np.ndarray:
         """Sum of scaled terms; by default positive terms times exp(negative terms / sigma).
@@ -370,7 +380,7 @@ class WalkerVecEnv(VecEnv):
     def _reward_contact_force_schedule(self) -> np.ndarray:
         """Penalise ground force on feet that should be in swing (WTW shaped force)."""
         swing = 1.0 - self.desired_contact
-        return np.mean(swing * (1.0 - np.exp(-self.kin.foot_force**2 / 100.0)), axis=1)
+        return np.mean(swing * (1.0 - np.exp(-(self.kin.foot_force**2) / 100.0)), axis=1)
 
     def _reward_contact_vel_schedule(self) -> np.ndarray:
         """Penalise foot velocity on feet that should be in stance (WTW shaped velocity)."""
@@ -379,8 +389,9 @@ class WalkerVecEnv(VecEnv):
 
     def _reward_feet_clearance(self) -> np.ndarray:
         """Swing feet should follow the commanded swing height profile."""
-        target = (self.commands[:, cmds.IDX["foot_swing_height"], None] * K.swing_height_profile(self.phases)
-                  + C.FOOT_RADIUS)
+        target = (
+            self.commands[:, cmds.IDX["foot_swing_height"], None] * K.swing_height_profile(self.phases) + C.FOOT_RADIUS
+        )
         err = (self.kin.foot_pos[:, :, 2] - target) ** 2
         return np.sum(err * (1.0 - self.desired_contact), axis=1)
 

@@ -1,7 +1,7 @@
 """Single-env Gymnasium view of the walking env, for inspection and tests.
 
-    import gymnasium as gym, locomotion.gym_env  # registers the id
-    env = gym.make("QuartWalker-v0", seed=0)
+import gymnasium as gym, locomotion.gym_env  # registers the id
+env = gym.make("QuartWalker-v0", seed=0)
 """
 
 from __future__ import annotations

@@ -62,6 +62,7 @@ def foot_phases(gait_index: np.ndarray, command: np.ndarray) -> np.ndarray:
 
 def desired_contact(phases: np.ndarray, kappa: float = 0.07) -> np.ndarray:
     """Smoothed stance indicator: 1 in the first half of each foot's cycle, 0 in swing (WTW)."""
+
     def cdf(x: np.ndarray) -> np.ndarray:
         return 0.5 * (1.0 + erf(x / (kappa * np.sqrt(2.0))))
 
@@ -114,8 +115,13 @@ def compute_kinematics(qpos: np.ndarray, qvel: np.ndarray, sensordata: np.ndarra
     foot_pos = sensordata[:, SensorLayout.foot_pos].reshape(n, 4, 3)
     rel = foot_pos - qpos[:, None, 0:3]
     foot_pos_yaw = np.stack(
-        [cy[:, None] * rel[..., 0] + sy[:, None] * rel[..., 1], -sy[:, None] * rel[..., 0] + cy[:, None] * rel[..., 1],
-         rel[..., 2]], axis=-1)
+        [
+            cy[:, None] * rel[..., 0] + sy[:, None] * rel[..., 1],
+            -sy[:, None] * rel[..., 0] + cy[:, None] * rel[..., 1],
+            rel[..., 2],
+        ],
+        axis=-1,
+    )
     return Kinematics(
         base_pos=qpos[:, 0:3],
         rot=rot,

@@ -63,10 +63,14 @@ def plot_tracking(log: dict[str, np.ndarray], path: Path, script=SCRIPT) -> None
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = [("vx", "vx [m/s]"), ("vy", "vy [m/s]"), ("wz", "yaw rate [rad/s]"), ("body_height", "height [m]"),
-            ("pitch", "pitch [rad]")]
-    measured = {"vx": log["vx"], "vy": log["vy"], "wz": log["wz"], "body_height": log["height"],
-                "pitch": log["pitch"]}
+    rows = [
+        ("vx", "vx [m/s]"),
+        ("vy", "vy [m/s]"),
+        ("wz", "yaw rate [rad/s]"),
+        ("body_height", "height [m]"),
+        ("pitch", "pitch [rad]"),
+    ]
+    measured = {"vx": log["vx"], "vy": log["vy"], "wz": log["wz"], "body_height": log["height"], "pitch": log["pitch"]}
     fig, axes = plt.subplots(len(rows), 1, figsize=(11, 11), sharex=True)
     for ax, (key, label) in zip(axes, rows, strict=True):
         ax.plot(log["t"], log["cmd"][:, cmds.IDX[key]], "k--", label="commanded")

@@ -29,8 +29,9 @@ class CheckpointError(RuntimeError):
 class WalkerPolicy(nn.Module):
     """obs (ACTOR_OBS_DIM) -> joint-target offsets (12), deterministic."""
 
-    def __init__(self, obs_dim: int = ACTOR_OBS_DIM, hidden_dims: tuple[int, ...] = (256, 128, 64),
-                 activation: str = "elu") -> None:
+    def __init__(
+        self, obs_dim: int = ACTOR_OBS_DIM, hidden_dims: tuple[int, ...] = (256, 128, 64), activation: str = "elu"
+    ) -> None:
         super().__init__()
         acts = {"elu": nn.ELU, "relu": nn.ReLU, "tanh": nn.Tanh}
         if activation not in acts:
@@ -55,12 +56,13 @@ class WalkerPolicy(nn.Module):
         return self(x).cpu().numpy().astype(np.float64)
 
 
-def policy_from_rsl_actor(actor_state: dict[str, torch.Tensor], hidden_dims: tuple[int, ...],
-                          activation: str) -> WalkerPolicy:
+def policy_from_rsl_actor(
+    actor_state: dict[str, torch.Tensor], hidden_dims: tuple[int, ...], activation: str
+) -> WalkerPolicy:
     """Convert an rsl-rl `MLPModel` actor state dict into a `WalkerPolicy`."""
     obs_dim = actor_state["mlp.0.weight"].shape[1]
     policy = WalkerPolicy(obs_dim, hidden_dims, activation)
-    mlp_state = {k[len("mlp."):]: v for k, v in actor_state.items() if k.startswith("mlp.")}
+    mlp_state = {k[len("mlp.") :]: v for k, v in actor_state.items() if k.startswith("mlp.")}
     policy.mlp.load_state_dict(mlp_state)
     if "obs_normalizer._mean" in actor_state:
         policy.obs_mean.copy_(actor_state["obs_normalizer._mean"].reshape(-1))
@@ -68,13 +70,22 @@ def policy_from_rsl_actor(actor_state: dict[str, torch.Tensor], hidden_dims: tup
     return policy
 
 
-def save_walker(path: str | Path, policy: WalkerPolicy, env_cfg: dict[str, Any], train_info: dict[str, Any],
-                half: bool = False) -> None:
+def save_walker(
+    path: str | Path, policy: WalkerPolicy, env_cfg: dict[str, Any], train_info: dict[str, Any], half: bool = False
+) -> None:
     """Atomically write the shipped-walker file (optionally in float16)."""
-    state = {k: (v.half() if half and k.startswith("mlp.") else v).cpu().clone() for k, v in
-             policy.state_dict().items()}
-    blob = {"format": WALKER_FORMAT, "obs_dim": policy.obs_dim, "hidden_dims": list(policy.hidden_dims),
-            "activation": policy.activation, "state_dict": state, "env_cfg": env_cfg, "train_info": train_info}
+    state = {
+        k: (v.half() if half and k.startswith("mlp.") else v).cpu().clone() for k, v in policy.state_dict().items()
+    }
+    blob = {
+        "format": WALKER_FORMAT,
+        "obs_dim": policy.obs_dim,
+        "hidden_dims": list(policy.hidden_dims),
+        "activation": policy.activation,
+        "state_dict": state,
+        "env_cfg": env_cfg,
+        "train_info": train_info,
+    }
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(path.suffix + ".tmp")
@@ -94,8 +105,7 @@ def load_walker(path: str | Path | None = None, device: str = "cpu") -> WalkerPo
     if not isinstance(blob, dict) or blob.get("format") != WALKER_FORMAT:
         raise CheckpointError(f"{path} is not a walker checkpoint (expected format {WALKER_FORMAT!r})")
     if blob["obs_dim"] != ACTOR_OBS_DIM:
-        raise CheckpointError(f"{path}: observation size {blob['obs_dim']} does not match this code's "
-                              f"{ACTOR_OBS_DIM}")
+        raise CheckpointError(f"{path}: observation size {blob['obs_dim']} does not match this code's {ACTOR_OBS_DIM}")
     policy = WalkerPolicy(blob["obs_dim"], tuple(blob["hidden_dims"]), blob["activation"])
     try:
         policy.load_state_dict({k: v.float() for k, v in blob["state_dict"].items()})

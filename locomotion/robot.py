@@ -38,60 +38,118 @@ def add_robot(spec: mujoco.MjSpec, kp: float = KP_DEFAULT, kd: float = KD_DEFAUL
     trunk.explicitinertial = True
     half = [s / 2 for s in C.TRUNK_SIZE]
     robot_geom = dict(contype=ROBOT_CONTYPE, conaffinity=ROBOT_CONAFFINITY, condim=3)
-    trunk.add_geom(name="trunk", type=mujoco.mjtGeom.mjGEOM_BOX, size=half, rgba=[0.15, 0.15, 0.17, 1],
-                   **robot_geom)
-    trunk.add_geom(name="head", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.03, 0.04, 0.035],
-                   pos=[half[0] + 0.02, 0, 0.01], rgba=[0.25, 0.25, 0.3, 1], **robot_geom)
-    trunk.add_site(name="trunk_site", type=mujoco.mjtGeom.mjGEOM_BOX,
-                   size=[half[0] + 0.06, half[1] + 0.01, half[2] + 0.01], rgba=[0, 0, 0, 0])
+    trunk.add_geom(name="trunk", type=mujoco.mjtGeom.mjGEOM_BOX, size=half, rgba=[0.15, 0.15, 0.17, 1], **robot_geom)
+    trunk.add_geom(
+        name="head",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[0.03, 0.04, 0.035],
+        pos=[half[0] + 0.02, 0, 0.01],
+        rgba=[0.25, 0.25, 0.3, 1],
+        **robot_geom,
+    )
+    trunk.add_site(
+        name="trunk_site",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[half[0] + 0.06, half[1] + 0.01, half[2] + 0.01],
+        rgba=[0, 0, 0, 0],
+    )
     trunk.add_site(name="imu", pos=[0, 0, 0])
     # Egocentric head camera: looks along +x, tilted 15 degrees down.
     tilt = np.deg2rad(15.0)
-    trunk.add_camera(name=C.HEAD_CAMERA, pos=[half[0] + 0.055, 0, 0.03], fovy=75.0,
-                     xyaxes=[0, -1, 0, np.sin(tilt), 0, np.cos(tilt)])
-    world.add_camera(name=C.TRACKING_CAMERA, pos=[-1.2, -1.6, 0.9], mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM,
-                     xyaxes=[0.8, -0.6, 0, 0.25, 0.33, 0.91], fovy=55.0)
+    trunk.add_camera(
+        name=C.HEAD_CAMERA, pos=[half[0] + 0.055, 0, 0.03], fovy=75.0, xyaxes=[0, -1, 0, np.sin(tilt), 0, np.cos(tilt)]
+    )
+    world.add_camera(
+        name=C.TRACKING_CAMERA,
+        pos=[-1.2, -1.6, 0.9],
+        mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM,
+        xyaxes=[0.8, -0.6, 0, 0.25, 0.33, 0.91],
+        fovy=55.0,
+    )
     # Remaining body as a proper tracking target for mjCAMLIGHT_TRACKCOM: camera is on world but tracks the trunk.
 
     for leg in C.LEGS:
         fx, sy = _leg_sign(leg)
         hip = trunk.add_body(name=f"{leg}_hip", pos=[fx * C.HIP_OFFSET[0], sy * C.HIP_OFFSET[1], 0])
         hip.mass, hip.inertia, hip.explicitinertial = C.HIP_MASS, list(C.HIP_INERTIA), True
-        hip.add_joint(name=f"{leg}_hip_joint", axis=[1, 0, 0], range=list(C.JOINT_RANGE["hip"]),
-                      armature=0.01, damping=0.05)
-        hip.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.046, 0.02], quat=[0.7071068, 0.7071068, 0, 0],
-                     rgba=[0.2, 0.2, 0.22, 1], contype=0, conaffinity=0, mass=0)
+        hip.add_joint(
+            name=f"{leg}_hip_joint", axis=[1, 0, 0], range=list(C.JOINT_RANGE["hip"]), armature=0.01, damping=0.05
+        )
+        hip.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            size=[0.046, 0.02],
+            quat=[0.7071068, 0.7071068, 0, 0],
+            rgba=[0.2, 0.2, 0.22, 1],
+            contype=0,
+            conaffinity=0,
+            mass=0,
+        )
         thigh = hip.add_body(name=f"{leg}_thigh", pos=[0, sy * C.THIGH_OFFSET_Y, 0])
         thigh.mass, thigh.explicitinertial = C.THIGH_MASS, True
         thigh.ipos = [C.THIGH_COM[0], sy * C.THIGH_COM[1], C.THIGH_COM[2]]
         thigh.inertia = list(C.THIGH_INERTIA)
-        thigh.add_joint(name=f"{leg}_thigh_joint", axis=[0, 1, 0], range=list(C.JOINT_RANGE["thigh"]),
-                        armature=0.01, damping=0.05)
-        thigh.add_geom(name=f"{leg}_thigh", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.02, 0, 0],
-                       fromto=[0, 0, 0, 0, 0, -C.THIGH_LENGTH + 0.02], rgba=[0.8, 0.55, 0.1, 1], mass=0,
-                       **robot_geom)
-        thigh.add_site(name=f"{leg}_thigh_site", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.026, 0, 0],
-                       fromto=[0, 0, 0, 0, 0, -C.THIGH_LENGTH + 0.02], rgba=[0, 0, 0, 0])
+        thigh.add_joint(
+            name=f"{leg}_thigh_joint", axis=[0, 1, 0], range=list(C.JOINT_RANGE["thigh"]), armature=0.01, damping=0.05
+        )
+        thigh.add_geom(
+            name=f"{leg}_thigh",
+            type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+            size=[0.02, 0, 0],
+            fromto=[0, 0, 0, 0, 0, -C.THIGH_LENGTH + 0.02],
+            rgba=[0.8, 0.55, 0.1, 1],
+            mass=0,
+            **robot_geom,
+        )
+        thigh.add_site(
+            name=f"{leg}_thigh_site",
+            type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+            size=[0.026, 0, 0],
+            fromto=[0, 0, 0, 0, 0, -C.THIGH_LENGTH + 0.02],
+            rgba=[0, 0, 0, 0],
+        )
         calf = thigh.add_body(name=f"{leg}_calf", pos=[0, 0, -C.THIGH_LENGTH])
         calf.mass, calf.explicitinertial = C.CALF_MASS + C.FOOT_MASS, True
         calf.ipos, calf.inertia = list(C.CALF_COM), list(C.CALF_INERTIA)
-        calf.add_joint(name=f"{leg}_calf_joint", axis=[0, 1, 0], range=list(C.JOINT_RANGE["calf"]),
-                       armature=0.01, damping=0.05)
-        calf.add_geom(name=f"{leg}_calf", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.013, 0, 0],
-                      fromto=[0, 0, -0.02, 0, 0, -C.CALF_LENGTH + 0.03], rgba=[0.12, 0.12, 0.12, 1], mass=0,
-                      **robot_geom)
-        calf.add_site(name=f"{leg}_calf_site", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.02, 0, 0],
-                      fromto=[0, 0, -0.02, 0, 0, -C.CALF_LENGTH + 0.03], rgba=[0, 0, 0, 0])
-        calf.add_geom(name=f"{leg}_foot", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[C.FOOT_RADIUS, 0, 0],
-                      pos=[0, 0, -C.CALF_LENGTH], rgba=[0.05, 0.05, 0.05, 1], friction=[1.0, 0.02, 0.01],
-                      mass=0, **robot_geom)
-        calf.add_site(name=f"{leg}_foot_site", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[C.FOOT_RADIUS + 0.005, 0, 0],
-                      pos=[0, 0, -C.CALF_LENGTH], rgba=[0, 0, 0, 0])
+        calf.add_joint(
+            name=f"{leg}_calf_joint", axis=[0, 1, 0], range=list(C.JOINT_RANGE["calf"]), armature=0.01, damping=0.05
+        )
+        calf.add_geom(
+            name=f"{leg}_calf",
+            type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+            size=[0.013, 0, 0],
+            fromto=[0, 0, -0.02, 0, 0, -C.CALF_LENGTH + 0.03],
+            rgba=[0.12, 0.12, 0.12, 1],
+            mass=0,
+            **robot_geom,
+        )
+        calf.add_site(
+            name=f"{leg}_calf_site",
+            type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+            size=[0.02, 0, 0],
+            fromto=[0, 0, -0.02, 0, 0, -C.CALF_LENGTH + 0.03],
+            rgba=[0, 0, 0, 0],
+        )
+        calf.add_geom(
+            name=f"{leg}_foot",
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            size=[C.FOOT_RADIUS, 0, 0],
+            pos=[0, 0, -C.CALF_LENGTH],
+            rgba=[0.05, 0.05, 0.05, 1],
+            friction=[1.0, 0.02, 0.01],
+            mass=0,
+            **robot_geom,
+        )
+        calf.add_site(
+            name=f"{leg}_foot_site",
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            size=[C.FOOT_RADIUS + 0.005, 0, 0],
+            pos=[0, 0, -C.CALF_LENGTH],
+            rgba=[0, 0, 0, 0],
+        )
 
     for name in C.JOINT_NAMES:
         part = name.split("_")[1]
-        act = spec.add_actuator(name=name.replace("_joint", ""), target=name,
-                                trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        act = spec.add_actuator(name=name.replace("_joint", ""), target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
         act.gaintype = mujoco.mjtGain.mjGAIN_FIXED
         act.biastype = mujoco.mjtBias.mjBIAS_AFFINE
         act.gainprm[0] = kp
@@ -102,23 +160,44 @@ def add_robot(spec: mujoco.MjSpec, kp: float = KP_DEFAULT, kd: float = KD_DEFAUL
 
     # Sensors, in the order `SensorLayout` expects.
     for leg in C.LEGS:
-        spec.add_sensor(name=f"{leg}_touch", type=mujoco.mjtSensor.mjSENS_TOUCH, objtype=mujoco.mjtObj.mjOBJ_SITE,
-                        objname=f"{leg}_foot_site")
+        spec.add_sensor(
+            name=f"{leg}_touch",
+            type=mujoco.mjtSensor.mjSENS_TOUCH,
+            objtype=mujoco.mjtObj.mjOBJ_SITE,
+            objname=f"{leg}_foot_site",
+        )
     for leg in C.LEGS:
-        spec.add_sensor(name=f"{leg}_foot_pos", type=mujoco.mjtSensor.mjSENS_FRAMEPOS,
-                        objtype=mujoco.mjtObj.mjOBJ_SITE, objname=f"{leg}_foot_site")
+        spec.add_sensor(
+            name=f"{leg}_foot_pos",
+            type=mujoco.mjtSensor.mjSENS_FRAMEPOS,
+            objtype=mujoco.mjtObj.mjOBJ_SITE,
+            objname=f"{leg}_foot_site",
+        )
     for leg in C.LEGS:
-        spec.add_sensor(name=f"{leg}_foot_vel", type=mujoco.mjtSensor.mjSENS_FRAMELINVEL,
-                        objtype=mujoco.mjtObj.mjOBJ_SITE, objname=f"{leg}_foot_site")
+        spec.add_sensor(
+            name=f"{leg}_foot_vel",
+            type=mujoco.mjtSensor.mjSENS_FRAMELINVEL,
+            objtype=mujoco.mjtObj.mjOBJ_SITE,
+            objname=f"{leg}_foot_site",
+        )
     for name in C.JOINT_NAMES:
-        spec.add_sensor(name=f"{name}_torque", type=mujoco.mjtSensor.mjSENS_ACTUATORFRC,
-                        objtype=mujoco.mjtObj.mjOBJ_ACTUATOR, objname=name.replace("_joint", ""))
-    spec.add_sensor(name="trunk_touch", type=mujoco.mjtSensor.mjSENS_TOUCH, objtype=mujoco.mjtObj.mjOBJ_SITE,
-                    objname="trunk_site")
+        spec.add_sensor(
+            name=f"{name}_torque",
+            type=mujoco.mjtSensor.mjSENS_ACTUATORFRC,
+            objtype=mujoco.mjtObj.mjOBJ_ACTUATOR,
+            objname=name.replace("_joint", ""),
+        )
+    spec.add_sensor(
+        name="trunk_touch", type=mujoco.mjtSensor.mjSENS_TOUCH, objtype=mujoco.mjtObj.mjOBJ_SITE, objname="trunk_site"
+    )
     for part in ("thigh", "calf"):
         for leg in C.LEGS:
-            spec.add_sensor(name=f"{leg}_{part}_touch", type=mujoco.mjtSensor.mjSENS_TOUCH,
-                            objtype=mujoco.mjtObj.mjOBJ_SITE, objname=f"{leg}_{part}_site")
+            spec.add_sensor(
+                name=f"{leg}_{part}_touch",
+                type=mujoco.mjtSensor.mjSENS_TOUCH,
+                objtype=mujoco.mjtObj.mjOBJ_SITE,
+                objname=f"{leg}_{part}_site",
+            )
 
 
 class SensorLayout:
@@ -159,17 +238,45 @@ def build_scene(
     spec.visual.global_.offwidth = 640
     spec.visual.global_.offheight = 480
     world = spec.worldbody
-    tex = spec.add_texture(name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D,
-                           builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, width=64, height=64,
-                           rgb1=[0.42, 0.45, 0.48], rgb2=[0.35, 0.38, 0.41])
+    spec.add_texture(
+        name="sky",
+        type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+        width=64,
+        height=64,
+        rgb1=[0.55, 0.7, 0.9],
+        rgb2=[0.95, 0.97, 1.0],
+    )
+    tex = spec.add_texture(
+        name="grid",
+        type=mujoco.mjtTexture.mjTEXTURE_2D,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+        width=64,
+        height=64,
+        rgb1=[0.42, 0.45, 0.48],
+        rgb2=[0.35, 0.38, 0.41],
+    )
     mat = spec.add_material(name="floor")
     mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = tex.name
     mat.texrepeat = [floor_size, floor_size]
-    world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[floor_size, floor_size, 0.05],
-                   material="floor", contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY, condim=3,
-                   friction=[1.0, 0.005, 0.0001])
-    world.add_light(name="sun", pos=[0, 0, 6], dir=[0.2, 0.3, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
-                    diffuse=[0.8, 0.8, 0.8], castshadow=0)
+    world.add_geom(
+        name="floor",
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[floor_size, floor_size, 0.05],
+        material="floor",
+        contype=WORLD_CONTYPE,
+        conaffinity=WORLD_CONAFFINITY,
+        condim=3,
+        friction=[1.0, 0.005, 0.0001],
+    )
+    world.add_light(
+        name="sun",
+        pos=[0, 0, 6],
+        dir=[0.2, 0.3, -1],
+        type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+        diffuse=[0.8, 0.8, 0.8],
+        castshadow=0,
+    )
     add_robot(spec, kp=kp, kd=kd)
     if add_objects is not None:
         add_objects(spec)

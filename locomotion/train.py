@@ -66,16 +66,28 @@ class WalkerConfig:
 
 def rsl_train_cfg(cfg: TrainCfg) -> dict:
     """The rsl-rl runner config dict for our train config."""
-    dist = {"class_name": "GaussianDistribution", "init_std": cfg.init_noise_std,
-            "std_range": (cfg.min_noise_std, 10.0)}
+    dist = {
+        "class_name": "GaussianDistribution",
+        "init_std": cfg.init_noise_std,
+        "std_range": (cfg.min_noise_std, 10.0),
+    }
     return {
         "num_steps_per_env": cfg.num_steps_per_env,
         "save_interval": cfg.save_interval,
         "obs_groups": {"actor": ["policy"], "critic": ["critic"]},
-        "actor": {"class_name": "MLPModel", "hidden_dims": list(cfg.actor_hidden_dims), "activation": cfg.activation,
-                  "obs_normalization": True, "distribution_cfg": dist},
-        "critic": {"class_name": "MLPModel", "hidden_dims": list(cfg.critic_hidden_dims),
-                   "activation": cfg.activation, "obs_normalization": True},
+        "actor": {
+            "class_name": "MLPModel",
+            "hidden_dims": list(cfg.actor_hidden_dims),
+            "activation": cfg.activation,
+            "obs_normalization": True,
+            "distribution_cfg": dist,
+        },
+        "critic": {
+            "class_name": "MLPModel",
+            "hidden_dims": list(cfg.critic_hidden_dims),
+            "activation": cfg.activation,
+            "obs_normalization": True,
+        },
         "algorithm": {"class_name": "PPO", **to_dict(cfg.algorithm)},
         "logger": "tensorboard",
     }
@@ -131,13 +143,21 @@ def train(cfg: WalkerConfig, resume: bool = False, export: Path | None = None) -
         runner.learn(num_learning_iterations=n, init_at_random_ep_len=(it0 == 0))
         runner.current_learning_iteration += 1
         done_its = runner.current_learning_iteration
-        info = {"wall_seconds": prior_seconds + time.time() - start, "samples": prior_samples + n * samples_per_it,
-                "iterations": done_its, "instability_resets": env.instability_resets}
+        info = {
+            "wall_seconds": prior_seconds + time.time() - start,
+            "samples": prior_samples + n * samples_per_it,
+            "iterations": done_its,
+            "instability_resets": env.instability_resets,
+        }
         prior_samples += n * samples_per_it
         ckpt = run_dir / f"model_{done_its - 1}.pt"
         runner.save(str(ckpt), infos=info)
-    info = {"wall_seconds": prior_seconds + time.time() - start, "samples": prior_samples,
-            "iterations": runner.current_learning_iteration, "instability_resets": env.instability_resets}
+    info = {
+        "wall_seconds": prior_seconds + time.time() - start,
+        "samples": prior_samples,
+        "iterations": runner.current_learning_iteration,
+        "instability_resets": env.instability_resets,
+    }
     export_policy(runner, cfg, run_dir / "walker.pt", info)
     if export is not None:
         export_policy(runner, cfg, export, info)
@@ -150,8 +170,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--config", default="configs/walker.yaml")
     parser.add_argument("--resume", action="store_true", help="continue from the newest checkpoint of the run")
     parser.add_argument("--export", type=Path, default=None, help="also write the deployable walker here")
-    parser.add_argument("--export-checkpoint", type=Path, default=None,
-                        help="do not train: convert this rsl-rl checkpoint into a walker file at --export")
+    parser.add_argument(
+        "--export-checkpoint",
+        type=Path,
+        default=None,
+        help="do not train: convert this rsl-rl checkpoint into a walker file at --export",
+    )
     parser.add_argument("overrides", nargs="*", help="key=value overrides, e.g. env.num_envs=64")
     args = parser.parse_args(argv)
     cfg = load_config(WalkerConfig, args.config, args.overrides)

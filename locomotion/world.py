@@ -113,8 +113,9 @@ class WalkerWorld:
     def _kinematics(self) -> K.Kinematics:
         sensors = self.data.sensordata[None, :].copy()
         sensors[0, SensorLayout.foot_touch] = self._touch
-        return K.compute_kinematics(self.data.qpos[None, self._robot_qpos], self.data.qvel[None, self._robot_qvel],
-                                    sensors)
+        return K.compute_kinematics(
+            self.data.qpos[None, self._robot_qpos], self.data.qvel[None, self._robot_qvel], sensors
+        )
 
     def desired_contact(self) -> np.ndarray:
         """The gait clock's desired stance (4,) for the current command."""

@@ -1,0 +1,194 @@
+"""Collect expert episodes into a dataset (see `tasks.dataset` for the format).
+
+    python -m tasks.collect --out data/quard --tasks all --splits seen --episodes 100 [--workers 2]
+                            [--image-size 64] [--image-every 5] [--video 2]
+
+Episodes run in worker processes (both cores by default), each written atomically; a
+re-run with the same arguments resumes: finished (task, split, seed) triples are skipped,
+never duplicated. Only successful episodes go under ``episodes/``; failures go under
+``failed/`` for analysis. Seeds are ``seed_base + i`` per task and split.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from locomotion import commands as cmds
+from tasks import SPLITS, TASKS, make_task
+from tasks.dataset import FORMAT_VERSION, append_manifest, episode_path, load_manifest, write_episode
+from tasks.loop import ExpertPlanner, run_episode
+from tasks.parallel import run_jobs
+
+_WORKER: dict = {}
+
+
+def parse_list(value: str, allowed: tuple[str, ...] | list[str], what: str) -> list[str]:
+    items = list(allowed) if value == "all" else [v.strip() for v in value.split(",") if v.strip()]
+    bad = [v for v in items if v not in allowed]
+    if bad:
+        raise SystemExit(f"unknown {what} {bad}; choose from {list(allowed)} or 'all'")
+    return items
+
+
+def _init_worker(walker: str | None, image_size: int) -> None:
+    import torch
+
+    from locomotion import load_walker
+
+    torch.set_num_threads(1)
+    _WORKER["walker"] = load_walker(walker)
+    _WORKER["image_size"] = image_size
+
+
+def collect_one(job: tuple[str, str, int, int, str, bool]) -> dict:
+    task_name, split, seed, image_every, out, video = job
+    task = make_task(task_name, split, seed, image_size=_WORKER["image_size"], walker=_WORKER["walker"])
+    frames: list[np.ndarray] = []
+
+    def grab(t, command, obs):
+        if video and t.steps % 2 == 0:
+            frames.append(np.concatenate([t.render_third_person(320, 240), _ego(obs, 240)], axis=1))
+
+    t0 = time.time()
+    res = run_episode(task, ExpertPlanner(), seed, image_every=image_every, on_step=grab if video else None)
+    rec = res.record
+    commands = np.array(rec["commands"], dtype=np.float32)
+    if res.success:
+        commands[-1, cmds.IDX["terminate"]] = 1.0  # the planner's stop signal
+    arrays = {
+        "commands": commands,
+        "proprio": np.array(rec["proprio"], dtype=np.float32),
+        "position": np.array(rec["position"], dtype=np.float32),
+        "yaw": np.array(rec["yaw"], dtype=np.float32),
+        "images": np.array(rec["images"], dtype=np.uint8),
+        "image_steps": np.array(rec["image_steps"], dtype=np.int32),
+    }
+    meta = {
+        "task": task_name,
+        "split": split,
+        "seed": seed,
+        "instruction": res.instruction,
+        "success": res.success,
+        "failure": res.failure,
+        "length": res.steps,
+        "sim_time": res.sim_time,
+        "image_every": image_every,
+        "image_size": _WORKER["image_size"],
+        "version": FORMAT_VERSION,
+    }
+    path = episode_path(Path(out), task_name, split, seed, res.success)
+    write_episode(path, arrays, meta)
+    if video and frames:
+        import imageio.v2 as imageio
+
+        vdir = Path(out) / "videos"
+        vdir.mkdir(parents=True, exist_ok=True)
+        imageio.mimwrite(vdir / f"{task_name}_{split}_{seed:06d}.mp4", frames, fps=25, macro_block_size=8)
+    task.close()
+    return {
+        **meta,
+        "path": str(path.relative_to(out)),
+        "bytes": path.stat().st_size,
+        "frames": len(rec["images"]),
+        "wall_s": time.time() - t0,
+    }
+
+
+def _ego(obs: dict, size: int) -> np.ndarray:
+    img = obs["image"]
+    reps = max(1, size // img.shape[0])
+    big = np.kron(img, np.ones((reps, reps, 1), dtype=np.uint8))
+    pad = np.zeros((240, size, 3), dtype=np.uint8)
+    pad[: min(240, big.shape[0]), : min(size, big.shape[1])] = big[:240, :size]
+    return pad
+
+
+def collect(
+    out: Path,
+    tasks: list[str],
+    splits: list[str],
+    episodes: int,
+    workers: int = 2,
+    image_size: int = 64,
+    image_every: int = 5,
+    seed_base: int = 0,
+    walker: str | None = None,
+    video: int = 0,
+    progress: bool = True,
+) -> dict:
+    out.mkdir(parents=True, exist_ok=True)
+    done = {(e["task"], e["split"], e["seed"]) for e in load_manifest(out)}
+    existing = load_manifest(out)
+    (out / "manifest.jsonl").write_text("".join(json.dumps(e) + "\n" for e in existing))  # reconcile
+    jobs = []
+    for task in tasks:
+        for split in splits:
+            for i in range(episodes):
+                seed = seed_base + i
+                if (task, split, seed) not in done:
+                    jobs.append((task, split, seed, image_every, str(out), i < video))
+    stats = {"episodes": 0, "successes": 0, "frames": 0, "bytes": 0, "skipped": len(done)}
+    t0 = time.time()
+    results = run_jobs(
+        collect_one,
+        jobs,
+        workers,
+        _init_worker,
+        (walker, image_size),
+        desc="collect",
+        progress=progress,
+        postfix=lambda rs: f"success={sum(r['success'] for r in rs)}/{len(rs)}",
+    )
+    for r in results:
+        append_manifest(out, {k: v for k, v in r.items() if k not in ("bytes", "frames", "wall_s")})
+        stats["episodes"] += 1
+        stats["successes"] += int(r["success"])
+        stats["frames"] += r["frames"]
+        stats["bytes"] += r["bytes"]
+    wall = time.time() - t0
+    stats["wall_s"] = wall
+    stats["episodes_per_min"] = stats["episodes"] / wall * 60 if stats["episodes"] else 0.0
+    stats["frames_per_s"] = stats["frames"] / wall if stats["episodes"] else 0.0
+    stats["bytes_per_episode"] = stats["bytes"] / stats["episodes"] if stats["episodes"] else 0.0
+    return stats
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, default=Path("data/quard"))
+    parser.add_argument("--tasks", default="all")
+    parser.add_argument("--splits", default="seen")
+    parser.add_argument("--episodes", type=int, default=50, help="per task and split")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--image-size", type=int, default=64)
+    parser.add_argument("--image-every", type=int, default=5, help="control steps between frames (5 = 10 Hz)")
+    parser.add_argument("--seed-base", type=int, default=0)
+    parser.add_argument("--walker", default=None)
+    parser.add_argument("--video", type=int, default=0, help="write mp4s of the first K episodes per task/split")
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args(argv)
+    tasks = parse_list(args.tasks, list(TASKS), "task(s)")
+    splits = parse_list(args.splits, SPLITS, "split(s)")
+    stats = collect(
+        args.out,
+        tasks,
+        splits,
+        args.episodes,
+        args.workers,
+        args.image_size,
+        args.image_every,
+        args.seed_base,
+        args.walker,
+        args.video,
+        progress=not args.json,
+    )
+    print(json.dumps(stats) if args.json else "\n".join(f"{k:>18}: {v}" for k, v in stats.items()))
+
+
+if __name__ == "__main__":
+    main()

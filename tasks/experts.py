@@ -1,0 +1,228 @@
+"""Scripted experts: privileged-state planners that command the frozen walker at 50 Hz.
+
+Each expert reads the task's privileged state (never the image) and returns a 12-d
+command: waypoint following with obstacle detours, timing around moving obstacles,
+lowering the body under the crawl bar, and pitching nose-down to tip the ball into the
+tray. They are the data source for every learned stage, so they are deliberately
+simple, deterministic and easy to read.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from locomotion import commands as cmds
+from tasks.base import Task
+
+CRUISE_SPEED = 0.7
+ROBOT_RADIUS = 0.35
+
+
+def wrap(angle: float) -> float:
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+def drive_to(
+    xy: np.ndarray,
+    yaw: float,
+    target: np.ndarray,
+    stop_dist: float = 0.0,
+    speed: float = CRUISE_SPEED,
+    face: float | None = None,
+) -> tuple[float, float, float]:
+    """(vx, vy, wz) towards `target`, slowing near it; optionally turn to heading `face` at the end."""
+    rel = target - xy
+    dist = float(np.linalg.norm(rel))
+    bearing = wrap(float(np.arctan2(rel[1], rel[0])) - yaw)
+    remaining = dist - stop_dist
+    if remaining <= 0.05:
+        wz = 1.5 * wrap(face - yaw) if face is not None else 0.0
+        return 0.0, 0.0, float(np.clip(wz, -1.0, 1.0))
+    vx = min(speed, 1.0 * remaining + 0.15) * max(0.0, np.cos(bearing)) ** 2
+    wz = float(np.clip(2.0 * bearing, -1.0, 1.0))
+    # small lateral correction in the heading frame keeps straight approaches tight
+    lateral = float(np.sin(bearing) * dist)
+    vy = float(np.clip(0.8 * lateral, -0.25, 0.25)) if abs(bearing) < 0.5 else 0.0
+    return vx, vy, wz
+
+
+def detour(xy: np.ndarray, goal: np.ndarray, obstacles: list[np.ndarray], clearance: float) -> np.ndarray:
+    """Next point to head for: `goal`, or a point beside the first obstacle blocking the segment."""
+    seg = goal - xy
+    length = float(np.linalg.norm(seg))
+    if length < 1e-6:
+        return goal
+    direction = seg / length
+    normal = np.array([-direction[1], direction[0]])
+    best, best_s = None, np.inf
+    for obs in obstacles:
+        rel = obs - xy
+        s = float(rel @ direction)
+        d = float(rel @ normal)
+        if 0.0 < s < length and abs(d) < clearance and s < best_s:
+            best, best_s = (obs, d), s
+    if best is None:
+        return goal
+    obs, d = best
+    side = -1.0 if d >= 0 else 1.0  # pass on the side away from the obstacle
+    return obs + side * normal * (clearance + 0.15) - direction * 0.1
+
+
+class Expert:
+    """Base: subclasses implement `plan(task, priv) -> (vx, vy, wz, posture overrides)`."""
+
+    def __init__(self) -> None:
+        self.phase = "go"
+
+    def reset(self) -> None:
+        self.phase = "go"
+
+    def act(self, task: Task) -> np.ndarray:
+        priv = task.privileged()
+        vx, vy, wz, extra = self.plan(task, priv)
+        return cmds.make_command("trot", vx=vx, vy=vy, wz=wz, **extra)
+
+    def plan(self, task: Task, priv: dict) -> tuple[float, float, float, dict]:
+        raise NotImplementedError
+
+    @staticmethod
+    def pose(priv: dict) -> tuple[np.ndarray, float]:
+        s = priv["robot"]
+        return s.position[:2].copy(), s.yaw
+
+
+class GoToExpert(Expert):
+    stop_dist = 0.7
+
+    def plan(self, task, priv):
+        xy, yaw = self.pose(priv)
+        goal = priv["target_xy"]
+        waypoint = detour(xy, goal, priv.get("obstacles", []), clearance=0.4 + ROBOT_RADIUS)
+        stop = self.stop_dist if waypoint is goal else 0.0
+        vx, vy, wz = drive_to(xy, yaw, waypoint, stop_dist=stop)
+        return vx, vy, wz, {}
+
+
+class DistinguishExpert(Expert):
+    def plan(self, task, priv):
+        xy, yaw = self.pose(priv)
+        board = priv["target_xy"]
+        standoff = board - np.array([priv["stop_distance"], 0.0])
+        waypoint = detour(xy, standoff, priv["obstacles"], clearance=0.35 + ROBOT_RADIUS)
+        vx, vy, wz = drive_to(xy, yaw, waypoint, face=float(np.arctan2(*(board - xy)[::-1])))
+        return vx, vy, wz, {}
+
+
+class GoThroughExpert(Expert):
+    def plan(self, task, priv):
+        xy, yaw = self.pose(priv)
+        gate = priv["gate_xy"]
+        before = gate - np.array([0.9, 0.0])
+        if self.phase == "go" and (np.linalg.norm(xy - before) < 0.25 or xy[0] > before[0]):
+            self.phase = "through"
+        if self.phase == "go":
+            vx, vy, wz = drive_to(xy, yaw, before, speed=0.6)
+            return vx, vy, wz, {}
+        # line up on the gate axis: hold heading +x, correct laterally with vy
+        vx = 0.5 if abs(xy[1] - gate[1]) < 0.15 else 0.25
+        vy = float(np.clip(-1.5 * (xy[1] - gate[1]), -0.3, 0.3))
+        wz = float(np.clip(-2.0 * wrap(yaw), -1.0, 1.0))
+        return vx, vy, wz, {}
+
+
+class CrawlExpert(Expert):
+    low_height = 0.20
+
+    def plan(self, task, priv):
+        xy, yaw = self.pose(priv)
+        bar_x = priv["bar_x"]
+        near = bar_x - 1.0 < xy[0] < bar_x + 0.6
+        vx, vy, wz = drive_to(xy, yaw, priv["target_xy"], speed=0.35 if near else 0.6)
+        if near:
+            wz = float(np.clip(-2.0 * wrap(yaw), -1.0, 1.0))
+        height = self.low_height if near else cmds.COMMAND_NOMINAL[cmds.IDX["body_height"]]
+        return vx, vy, wz, {"body_height": height}
+
+
+class UnloadExpert(Expert):
+    land_offset = 0.12  # the ball lands this far ahead of the carrier's front edge
+
+    def plan(self, task, priv):
+        xy, yaw = self.pose(priv)
+        tray = priv["target_xy"]
+        reach = priv["carrier_front"] + self.land_offset
+        approach = tray - np.array([reach + 0.8, 0.0])
+        dump_at = tray - np.array([reach, 0.0])
+        if self.phase == "go" and np.linalg.norm(xy - approach) < 0.2:
+            self.phase = "align"
+        if self.phase == "go":
+            target = detour(xy, approach, priv["obstacles"], clearance=0.3 + ROBOT_RADIUS)
+            vx, vy, wz = drive_to(xy, yaw, target, speed=0.5)
+            return vx, vy, wz, {}
+        if self.phase == "align":
+            err = dump_at - xy
+            if np.linalg.norm(err) < 0.04 and abs(wrap(yaw)) < 0.05:
+                self.phase = "dump"
+            else:
+                c, s = np.cos(yaw), np.sin(yaw)
+                ex, ey = c * err[0] + s * err[1], -s * err[0] + c * err[1]
+                return (
+                    float(np.clip(1.2 * ex, -0.25, 0.3)),
+                    float(np.clip(1.5 * ey, -0.25, 0.25)),
+                    float(np.clip(-2.0 * wrap(yaw), -0.6, 0.6)),
+                    {},
+                )
+        return 0.0, 0.0, float(np.clip(-2.0 * wrap(yaw), -0.5, 0.5)), {"pitch": 0.4}
+
+
+class GoAvoidExpert(Expert):
+    """Static obstacle: detour. Moving obstacle: wait at a stand-off until the crossing is clear."""
+
+    standoff = 1.0
+    safety = 0.45  # extra clearance to the obstacle's extent when crossing
+
+    def plan(self, task, priv):
+        xy, yaw = self.pose(priv)
+        goal = priv["target_xy"]
+        if not priv["moving"]:
+            waypoint = detour(xy, goal, priv["obstacles"], clearance=0.36 + ROBOT_RADIUS)
+            vx, vy, wz = drive_to(xy, yaw, waypoint, stop_dist=0.0 if waypoint is not goal else 0.6)
+            return vx, vy, wz, {}
+        cross_x = task.layout["cross_x"]
+        line_y = goal[1] * cross_x / goal[0]
+        vx, vy, wz = drive_to(xy, yaw, goal, stop_dist=0.6)
+        if xy[0] < cross_x - self.standoff + 0.05 or xy[0] > cross_x + 0.5:
+            return vx, vy, wz, {}  # far from the crossing, or past it: just go
+        if not self.crossing_clear(task, priv, xy, cross_x, line_y):
+            return 0.0, 0.0, wz, {}  # hold at the stand-off line
+        return CRUISE_SPEED, vy, wz, {}
+
+    def crossing_clear(self, task, priv, xy, cross_x, line_y) -> bool:
+        """Will the obstacle stay out of the crossing zone while the robot goes through it?"""
+        obstacle = priv["moving"][0]
+        t_pass = (cross_x + 0.6 - xy[0]) / CRUISE_SPEED + 0.5
+        half_y = obstacle["half_extent"][1] + ROBOT_RADIUS + self.safety
+        for dt in np.linspace(0.0, t_pass, 20):
+            if task.layout["kind"] == "sliding_bar":
+                p = task._bar_pos(task.world.time + dt)[:2]
+            else:
+                p = obstacle["pos"] + obstacle["vel"] * dt
+            if abs(p[1] - line_y) < half_y and abs(p[0] - cross_x) < 0.8:
+                return False
+        return True
+
+
+EXPERTS: dict[str, type[Expert]] = {
+    "go_to": GoToExpert,
+    "distinguish": DistinguishExpert,
+    "go_through": GoThroughExpert,
+    "crawl": CrawlExpert,
+    "unload": UnloadExpert,
+    "go_avoid": GoAvoidExpert,
+}
+
+
+def make_expert(task_name: str) -> Expert:
+    if task_name not in EXPERTS:
+        raise ValueError(f"no expert for task {task_name!r}; choose from {sorted(EXPERTS)}")
+    return EXPERTS[task_name]()

@@ -1,0 +1,142 @@
+"""go_avoid: reach the target while avoiding an obstacle, static or moving into the path.
+
+Obstacles: a static block near the straight line to the target, a ball rolling across
+the path (timed to meet the robot), or a bar sliding back and forth across it (mocap).
+Touching the obstacle fails; reaction time decides the moving cases.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tasks.base import Task
+from tasks.go_to import SUCCESS_RADIUS
+from tasks.scene import GEOM, OBJ, add_shape, geom_ids, touching
+from tasks.vocab import colors_for, shapes_for
+
+OBSTACLE_KINDS = ("static", "rolling_ball", "sliding_bar")
+BALL_RADIUS = 0.15
+BAR_HALF = (0.1, 0.5, 0.15)
+
+
+class GoAvoid(Task):
+    name = "go_avoid"
+    time_limit_s = 20.0
+
+    def _generate(self, rng):
+        color = str(rng.choice(colors_for(self.split)))
+        shape = str(rng.choice(shapes_for(self.split)))
+        tx, ty = float(rng.uniform(4.5, 5.5)), float(rng.uniform(-0.5, 0.5))
+        kind = OBSTACLE_KINDS[int(rng.integers(3))]
+        cross_x = float(rng.uniform(2.0, 3.0))
+        line_y = ty * cross_x / tx
+        lay = {"target": {"color": color, "shape": shape, "pos": (tx, ty)}, "kind": kind, "cross_x": cross_x}
+        if kind == "static":
+            lay["obstacle_pos"] = (cross_x, line_y + float(rng.uniform(-0.15, 0.15)))
+        elif kind == "rolling_ball":
+            speed = float(rng.uniform(0.8, 1.2))
+            side = float(rng.choice([-1.0, 1.0]))
+            t_cross = cross_x / 0.6 + float(rng.uniform(-0.8, 0.8))  # when a 0.6 m/s walker gets there
+            lay["obstacle_pos"] = (cross_x, line_y + side * speed * t_cross)
+            lay["ball_vel"] = (0.0, -side * speed)
+        else:
+            lay["bar_amplitude"] = 1.4
+            lay["bar_period"] = float(rng.uniform(5.0, 7.0))
+            lay["bar_phase"] = float(rng.uniform(0, 2 * np.pi))
+            lay["obstacle_pos"] = (cross_x, line_y)
+        self.layout.update(lay)
+        return {"object": f"{color} {shape}"}
+
+    def _add_objects(self, spec):
+        t = self.layout["target"]
+        add_shape(spec, "target", t["shape"], t["color"], t["pos"])
+        ox, oy = self.layout["obstacle_pos"]
+        grey = [0.45, 0.45, 0.45, 1]
+        kind = self.layout["kind"]
+        if kind == "static":
+            body = spec.worldbody.add_body(name="obstacle", pos=[ox, oy, 0.25])
+            body.add_geom(name="obstacle_block", type=GEOM.mjGEOM_BOX, size=[0.25, 0.25, 0.25], rgba=grey, **OBJ)
+        elif kind == "rolling_ball":
+            body = spec.worldbody.add_body(name="obstacle", pos=[ox, oy, BALL_RADIUS])
+            body.add_freejoint(name="obstacle_free")
+            body.add_geom(
+                name="obstacle_ball",
+                type=GEOM.mjGEOM_SPHERE,
+                size=[BALL_RADIUS, 0, 0],
+                rgba=[0.3, 0.3, 0.35, 1],
+                mass=2.0,
+                **OBJ,
+            )
+        else:
+            body = spec.worldbody.add_body(name="obstacle", pos=[ox, oy, BAR_HALF[2]], mocap=True)
+            body.add_geom(
+                name="obstacle_bar", type=GEOM.mjGEOM_BOX, size=list(BAR_HALF), rgba=[0.35, 0.3, 0.3, 1], **OBJ
+            )
+
+    def _after_build(self):
+        m, d = self.world.model, self.world.data
+        self.obstacle_geoms = geom_ids(m, "obstacle")
+        self.obstacle_body = m.body("obstacle").id
+        if self.layout["kind"] == "rolling_ball":
+            adr = m.jnt_dofadr[m.joint("obstacle_free").id]
+            vy = self.layout["ball_vel"][1]
+            self._ball_dof = adr
+            self._ball_init_vel = np.array([0.0, vy, 0.0, -vy / BALL_RADIUS, 0.0, 0.0])
+        self._mocap_id = m.body_mocapid[self.obstacle_body]
+        del d
+
+    def _before_step(self):
+        d = self.world.data
+        if self.layout["kind"] == "rolling_ball" and self.steps == 0:
+            d.qvel[self._ball_dof : self._ball_dof + 6] = self._ball_init_vel  # rolling without slipping
+        if self.layout["kind"] == "sliding_bar":
+            d.mocap_pos[self._mocap_id] = self._bar_pos(self.world.time)
+
+    def _bar_pos(self, t: float) -> np.ndarray:
+        ox, oy = self.layout["obstacle_pos"]
+        w = 2 * np.pi / self.layout["bar_period"]
+        return np.array([ox, oy + self.layout["bar_amplitude"] * np.sin(w * t + self.layout["bar_phase"]), BAR_HALF[2]])
+
+    def _evaluate(self):
+        if touching(self.world.data, self.robot_geoms, self.obstacle_geoms):
+            return False, "collision"
+        xy, _ = self.robot_xy_yaw()
+        return bool(np.linalg.norm(xy - np.array(self.layout["target"]["pos"])) < SUCCESS_RADIUS), None
+
+    def obstacle_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Obstacle (position xy, velocity xy) now."""
+        kind = self.layout["kind"]
+        if kind == "sliding_bar":
+            t = self.world.time
+            p = self._bar_pos(t)
+            v = (self._bar_pos(t + 1e-3) - p) / 1e-3
+            return p[:2], v[:2]
+        pos = self.world.data.xpos[self.obstacle_body][:2].copy()
+        if kind == "rolling_ball":
+            vel = self.world.data.qvel[self._ball_dof : self._ball_dof + 2].copy()
+            return pos, vel
+        return pos, np.zeros(2)
+
+    def _task_privileged(self):
+        pos, vel = self.obstacle_state()
+        radius = {"static": 0.36, "rolling_ball": BALL_RADIUS, "sliding_bar": float(np.hypot(*BAR_HALF[:2]))}
+        out = {
+            "target_xy": np.array(self.layout["target"]["pos"]),
+            "obstacles": [],
+            "moving": [],
+            "kind": self.layout["kind"],
+        }
+        if self.layout["kind"] == "static":
+            out["obstacles"].append(pos)
+        else:
+            out["moving"].append(
+                {
+                    "pos": pos,
+                    "vel": vel,
+                    "radius": radius[self.layout["kind"]],
+                    "half_extent": np.array(BAR_HALF[:2])
+                    if self.layout["kind"] == "sliding_bar"
+                    else np.array([BALL_RADIUS, BALL_RADIUS]),
+                }
+            )
+        return out

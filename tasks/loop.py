@@ -1,0 +1,168 @@
+"""The closed loop: a planner queried asynchronously while the walker runs at 50 Hz.
+
+A query issued at simulated time t with the observation at t returns its commands at
+t + L (L from the latency model). Until then the robot keeps executing the rest of the
+previous chunk; when that runs out it holds the last command (``hold="last"``) or stops
+in place (``hold="stop"``). The next query is issued as soon as the previous answer
+arrives, so a slow planner acts on stale images.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from locomotion import commands as cmds
+from tasks.base import Task
+
+
+class Planner(Protocol):
+    """What the loop needs from a planner (expert or learned)."""
+
+    name: str
+
+    def reset(self, task: Task) -> None: ...
+
+    def act(self, obs: dict[str, Any], task: Task) -> tuple[np.ndarray, dict[str, Any]]:
+        """Return (commands [N, 12] in physical units, info with at least 'tokens' and 'wall_time_s')."""
+        ...
+
+
+LatencyFn = Callable[[dict[str, Any]], float]
+
+
+def no_latency(info: dict[str, Any]) -> float:
+    return 0.0
+
+
+@dataclass
+class EpisodeResult:
+    task: str
+    split: str
+    seed: int
+    instruction: str
+    success: bool
+    failure: str | None
+    steps: int
+    sim_time: float
+    queries: int
+    commands_executed: int
+    held_steps: int
+    query_times: list[float] = field(default_factory=list)
+    arrival_times: list[float] = field(default_factory=list)
+    record: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def command_rate_hz(self) -> float:
+        """Fresh planner commands executed per simulated second."""
+        return self.commands_executed / max(self.sim_time, 1e-9)
+
+
+def run_episode(
+    task: Task,
+    planner: Planner,
+    seed: int,
+    latency: LatencyFn = no_latency,
+    hold: str = "last",
+    image_every: int = 0,
+    on_step: Callable[[Task, np.ndarray, dict], None] | None = None,
+) -> EpisodeResult:
+    """Run one episode; `image_every` > 0 records every k-th egocentric image in `record`."""
+    if hold not in ("last", "stop"):
+        raise ValueError("hold must be 'last' or 'stop'")
+    obs = task.reset(seed)
+    planner.reset(task)
+    queue: list[np.ndarray] = []
+    pending: tuple[float, np.ndarray] | None = None
+    last_command = cmds.make_command("trot")
+    stop_command = cmds.make_command("trot")
+    rec: dict[str, list] = {
+        "commands": [],
+        "proprio": [],
+        "position": [],
+        "yaw": [],
+        "images": [],
+        "image_steps": [],
+        "fresh": [],
+    }
+    queries = executed = held = 0
+    query_times: list[float] = []
+    arrivals: list[float] = []
+    info = task.last
+    step = 0
+    while True:
+        t = task.world.time
+        if pending is None:
+            commands, qinfo = planner.act(obs, task)
+            commands = np.atleast_2d(np.asarray(commands, dtype=np.float64))
+            if commands.shape[-1] != cmds.COMMAND_DIM or commands.shape[0] < 1:
+                raise ValueError(f"planner {planner.name!r} returned commands of shape {commands.shape}")
+            pending = (t + max(0.0, float(latency(qinfo))), commands)
+            queries += 1
+            query_times.append(t)
+        if pending is not None and t + 1e-9 >= pending[0]:
+            queue = list(pending[1])
+            arrivals.append(t)
+            pending = None
+        if queue:
+            command = queue.pop(0)
+            executed += 1
+            fresh = True
+        else:
+            command = last_command if hold == "last" else stop_command
+            held += 1
+            fresh = False
+        last_command = command
+        if image_every and step % image_every == 0 and task.render_images:
+            rec["images"].append(obs["image"])
+            rec["image_steps"].append(step)
+        rec["proprio"].append(obs["proprio"])
+        obs, info = task.step(command)
+        rec["commands"].append(task.world.command.copy())
+        s = task.world.state()
+        rec["position"].append(s.position.copy())
+        rec["yaw"].append(s.yaw)
+        rec["fresh"].append(fresh)
+        if on_step is not None:
+            on_step(task, command, obs)
+        step += 1
+        if info.done:
+            break
+        # the next query starts as soon as the previous answer has arrived
+    return EpisodeResult(
+        task=task.name,
+        split=task.split,
+        seed=seed,
+        instruction=task.instruction,
+        success=info.success,
+        failure=info.failure,
+        steps=step,
+        sim_time=task.world.time,
+        queries=queries,
+        commands_executed=executed,
+        held_steps=held,
+        query_times=query_times,
+        arrival_times=arrivals,
+        record=rec,
+    )
+
+
+class ExpertPlanner:
+    """The scripted expert behind the planner interface: one command per query, no latency."""
+
+    name = "expert"
+
+    def __init__(self) -> None:
+        from tasks.experts import make_expert
+
+        self._make = make_expert
+        self.expert = None
+
+    def reset(self, task: Task) -> None:
+        self.expert = self._make(task.name)
+
+    def act(self, obs, task):
+        return self.expert.act(task)[None, :], {"tokens": 0, "wall_time_s": 0.0}
