@@ -1,0 +1,127 @@
+"""Action Chunk Discretization: temporal conv encoder + residual VQ + mirrored decoder.
+
+A chunk of N commands (N x 12, normalised per dimension to [-1, 1] from the ranges in
+`locomotion.commands`) is encoded by `num_layers` 1-D convolutions over time (kernel 4,
+stride 1, as in the paper) into D channels, mapped by a learned linear map over time
+from N to C latent steps, and quantised by `ResidualVQ` with N_q codebooks of K codes.
+The decoder mirrors it back to N x 12.
+
+Token layout: ``tokens[b, c * N_q + q]`` is the index (in [0, K)) into codebook q for
+latent step c; a chunk is C * N_q tokens.
+
+Discrete dimensions (gait offsets theta1..3 and terminate) are snapped to their nearest
+allowed value after decoding. Why snap rather than a separate head: within a chunk
+these dims are piecewise constant and their allowed values are 2 normalised units apart,
+so any decoder error below 1.0 snaps back exactly; the bench reports the exact-match rate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+from vector_quantize_pytorch import ResidualVQ
+
+from locomotion import commands as cmds
+
+
+@dataclass
+class ACDConfig:
+    chunk_len: int = 10
+    latent_steps: int = 2
+    dim: int = 512
+    hidden: int = 256
+    num_layers: int = 3
+    kernel_size: int = 4
+    num_quantizers: int = 2
+    codebook_size: int = 512
+    commitment_weight: float = 1.0
+    ema_decay: float = 0.99
+    kmeans_init: bool = True
+    dead_code_threshold_ratio: float = 0.1  # codes used less than this x the mean cluster size are replaced
+    discrete_weight: float = 10.0  # loss weight of the discrete dims (rare terminate flags must survive)
+
+    def __post_init__(self) -> None:
+        if self.chunk_len < 1 or self.latent_steps < 1:
+            raise ValueError("chunk_len and latent_steps must be >= 1")
+        if self.latent_steps > self.chunk_len:
+            raise ValueError("latent_steps cannot exceed chunk_len")
+        if self.num_layers < 1 or self.kernel_size < 1 or self.num_quantizers < 1 or self.codebook_size < 2:
+            raise ValueError("num_layers, kernel_size, num_quantizers >= 1 and codebook_size >= 2 required")
+
+    @property
+    def tokens_per_chunk(self) -> int:
+        return self.latent_steps * self.num_quantizers
+
+
+def _conv_stack(c_in: int, hidden: int, c_out: int, layers: int, kernel: int) -> nn.Sequential:
+    """`layers` temporal convolutions (stride 1, length-preserving padding), GELU between."""
+    mods: list[nn.Module] = []
+    chans = [c_in] + [hidden] * (layers - 1) + [c_out]
+    for i in range(layers):
+        mods.append(nn.ConstantPad1d(((kernel - 1) // 2, kernel // 2), 0.0))
+        mods.append(nn.Conv1d(chans[i], chans[i + 1], kernel_size=kernel, stride=1))
+        if i < layers - 1:
+            mods.append(nn.GELU())
+    return nn.Sequential(*mods)
+
+
+class ACDModel(nn.Module):
+    def __init__(self, cfg: ACDConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        d = cmds.COMMAND_DIM
+        self.encoder = _conv_stack(d, cfg.hidden, cfg.dim, cfg.num_layers, cfg.kernel_size)
+        self.to_latent = nn.Linear(cfg.chunk_len, cfg.latent_steps)
+        self.rvq = ResidualVQ(
+            dim=cfg.dim,
+            num_quantizers=cfg.num_quantizers,
+            codebook_size=cfg.codebook_size,
+            decay=cfg.ema_decay,
+            commitment_weight=cfg.commitment_weight,
+            kmeans_init=cfg.kmeans_init,
+            kmeans_iters=10,
+            dead_code_threshold_ratio=cfg.dead_code_threshold_ratio,
+        )
+        self.from_latent = nn.Linear(cfg.latent_steps, cfg.chunk_len)
+        self.decoder = _conv_stack(cfg.dim, cfg.hidden, d, cfg.num_layers, cfg.kernel_size)
+
+    def _check(self, x: torch.Tensor) -> None:
+        if x.ndim != 3 or x.shape[1] != self.cfg.chunk_len or x.shape[2] != cmds.COMMAND_DIM:
+            raise ValueError(f"expected chunks of shape [B, {self.cfg.chunk_len}, {cmds.COMMAND_DIM}], "
+                             f"got {tuple(x.shape)}")
+
+    def encode_latent(self, x_norm: torch.Tensor) -> torch.Tensor:
+        """[B, N, 12] normalised -> [B, C, D] continuous latents."""
+        self._check(x_norm)
+        h = self.encoder(x_norm.transpose(1, 2))  # B, D, N
+        return self.to_latent(h).transpose(1, 2)  # B, C, D
+
+    def decode_latent(self, z: torch.Tensor) -> torch.Tensor:
+        """[B, C, D] -> [B, N, 12] normalised."""
+        h = self.from_latent(z.transpose(1, 2))  # B, D, N
+        return self.decoder(h).transpose(1, 2)
+
+    def forward(self, x_norm: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(reconstruction [B, N, 12], indices [B, C, N_q], commitment loss)."""
+        z = self.encode_latent(x_norm)
+        zq, indices, commit = self.rvq(z)
+        return self.decode_latent(zq), indices, commit.sum()
+
+    def loss(self, x_norm: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """Weighted reconstruction MSE + commitment (the training objective)."""
+        rec, indices, commit = self(x_norm)
+        weights = torch.ones(cmds.COMMAND_DIM, device=x_norm.device)
+        weights[list(cmds.DISCRETE_DIMS)] = self.cfg.discrete_weight
+        err = (rec - x_norm) ** 2
+        weighted = (err * weights).sum(-1).mean() / weights.sum()
+        mse = err.mean()
+        return weighted + commit, {"mse": mse.detach(), "weighted_mse": weighted.detach(),
+                                   "commitment": commit.detach(), "indices": indices}
+
+    def indices_to_tokens(self, indices: torch.Tensor) -> torch.Tensor:
+        return indices.reshape(indices.shape[0], -1)
+
+    def tokens_to_indices(self, tokens: torch.Tensor) -> torch.Tensor:
+        return tokens.reshape(tokens.shape[0], self.cfg.latent_steps, self.cfg.num_quantizers)

@@ -1,0 +1,124 @@
+"""`ACDTokenizer`: the frozen tokenizer API the planner uses.
+
+    tok = load_tokenizer(10)                   # shipped acd/assets/acd_chunk10.pt
+    tokens = tok.encode(chunks)                # [B, 10, 12] physical -> LongTensor [B, 4]
+    chunks = tok.decode(tokens)                # -> [B, 10, 12] physical units, discrete dims exact
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from acd.model import ACDConfig, ACDModel
+from locomotion import commands as cmds
+from locomotion.config import ConfigError, from_dict
+
+ACD_FORMAT = "quart-acd-v1"
+ASSETS = Path(__file__).parent / "assets"
+_LOW = torch.tensor(cmds.COMMAND_LOW, dtype=torch.float32)
+_HIGH = torch.tensor(cmds.COMMAND_HIGH, dtype=torch.float32)
+
+
+class TokenizerError(RuntimeError):
+    """A tokenizer file is missing, corrupt or of the wrong kind."""
+
+
+def shipped_path(chunk_len: int) -> Path:
+    return ASSETS / f"acd_chunk{chunk_len}.pt"
+
+
+class ACDTokenizer:
+    def __init__(self, model: ACDModel, device: str | torch.device = "cpu") -> None:
+        self.model = model.to(device).eval()
+        self.cfg = model.cfg
+        self.device = torch.device(device)
+
+    # ---- shape facts the planner needs
+    @property
+    def chunk_len(self) -> int:
+        return self.cfg.chunk_len
+
+    @property
+    def tokens_per_chunk(self) -> int:
+        return self.cfg.tokens_per_chunk
+
+    @property
+    def codebook_size(self) -> int:
+        return self.cfg.codebook_size
+
+    def normalize(self, chunks: torch.Tensor) -> torch.Tensor:
+        low, high = _LOW.to(chunks.device), _HIGH.to(chunks.device)
+        return 2.0 * (chunks - low) / (high - low) - 1.0
+
+    def denormalize(self, x: torch.Tensor) -> torch.Tensor:
+        low, high = _LOW.to(x.device), _HIGH.to(x.device)
+        return low + (x.clamp(-1.0, 1.0) + 1.0) * 0.5 * (high - low)
+
+    @torch.no_grad()
+    def encode(self, chunks: torch.Tensor | np.ndarray) -> torch.Tensor:
+        """[B, N, 12] physical commands -> LongTensor [B, C * N_q]."""
+        x = torch.as_tensor(chunks, dtype=torch.float32, device=self.device)
+        if x.ndim != 3 or x.shape[1:] != (self.chunk_len, cmds.COMMAND_DIM):
+            raise ValueError(f"chunks must have shape [B, {self.chunk_len}, {cmds.COMMAND_DIM}], got {tuple(x.shape)}")
+        z = self.model.encode_latent(self.normalize(x))
+        _, indices, _ = self.model.rvq(z)
+        return self.model.indices_to_tokens(indices)
+
+    @torch.no_grad()
+    def decode(self, tokens: torch.Tensor | np.ndarray) -> torch.Tensor:
+        """LongTensor [B, C * N_q] -> [B, N, 12] physical commands (discrete dims snapped)."""
+        t = torch.as_tensor(tokens, device=self.device)
+        if t.dtype not in (torch.int64, torch.int32, torch.int16, torch.uint8):
+            raise ValueError(f"tokens must be integers, got {t.dtype}")
+        t = t.long()
+        if t.ndim != 2 or t.shape[1] != self.tokens_per_chunk:
+            raise ValueError(f"tokens must have shape [B, {self.tokens_per_chunk}], got {tuple(t.shape)}")
+        if t.numel() and (int(t.min()) < 0 or int(t.max()) >= self.codebook_size):
+            raise ValueError(f"token ids must be in [0, {self.codebook_size}); got range "
+                             f"[{int(t.min())}, {int(t.max())}]")
+        zq = self.model.rvq.get_output_from_indices(self.model.tokens_to_indices(t))
+        x = self.denormalize(self.model.decode_latent(zq))
+        return torch.as_tensor(cmds.snap_discrete(x.cpu().numpy()), dtype=torch.float32, device=self.device)
+
+    def reconstruct(self, chunks: torch.Tensor | np.ndarray) -> torch.Tensor:
+        return self.decode(self.encode(chunks))
+
+    # ---- files
+    def save(self, path: str | Path, half: bool = True, info: dict | None = None) -> None:
+        state = {k: (v.half() if half and v.is_floating_point() and "rvq" not in k else v).cpu().clone()
+                 for k, v in self.model.state_dict().items()}
+        blob = {"format": ACD_FORMAT, "config": asdict(self.cfg), "state_dict": state, "info": info or {}}
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(path.suffix + ".tmp")
+        torch.save(blob, tmp)
+        tmp.replace(path)
+
+
+def load_tokenizer(chunk_len_or_path: int | str | Path = 10, device: str = "cpu") -> ACDTokenizer:
+    """Load a shipped tokenizer by chunk length, or any tokenizer file by path."""
+    path = shipped_path(chunk_len_or_path) if isinstance(chunk_len_or_path, int) else Path(chunk_len_or_path)
+    if not path.is_file():
+        raise TokenizerError(f"ACD tokenizer not found: {path} (train it: python -m acd.train)")
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001
+        raise TokenizerError(f"ACD tokenizer {path} is corrupt or not a torch file: {exc}") from exc
+    if not isinstance(blob, dict) or blob.get("format") != ACD_FORMAT:
+        raise TokenizerError(f"{path} is not an ACD tokenizer (expected format {ACD_FORMAT!r})")
+    try:
+        cfg = from_dict(ACDConfig, blob["config"], where=str(path))
+    except ConfigError as exc:
+        raise TokenizerError(str(exc)) from exc
+    model = ACDModel(cfg)
+    try:
+        model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in blob["state_dict"].items()})
+    except RuntimeError as exc:
+        raise TokenizerError(f"{path}: weights do not match the ACD model: {exc}") from exc
+    tok = ACDTokenizer(model, device)
+    tok.info = blob.get("info", {})
+    return tok

@@ -1,0 +1,183 @@
+"""Train an ACD tokenizer on sliding windows of expert commands.
+
+    python -m acd.train --config configs/acd_chunk10.yaml [key=value ...] [--resume]
+
+Windows come from the successful episodes of `train.data` (a `tasks.collect` dataset),
+split 85/15 by episode; with `train.synthetic_episodes > 0` and no dataset, synthetic
+expert-like sequences are used instead (tests, quick preset). Loss = reconstruction MSE
+(normalised units) + commitment; AdamW. TensorBoard: losses, validation MAE, codebook
+usage and perplexity per codebook. Checkpoints every epoch (atomic), `--resume`; the
+best-validation model is exported to `train.export`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.tensorboard import SummaryWriter
+from tqdm import tqdm
+
+from acd.data import dataset_episodes, split_episodes, synthetic_episodes, windows
+from acd.metrics import reconstruction_metrics
+from acd.model import ACDConfig, ACDModel
+from acd.tokenizer import ACDTokenizer
+from locomotion.config import load_config
+
+
+@dataclass
+class ACDTrainCfg:
+    data: str = "data/quard"
+    synthetic_episodes: int = 0
+    epochs: int = 50
+    batch_size: int = 1024
+    lr: float = 3e-4
+    weight_decay: float = 1e-4
+    val_fraction: float = 0.15
+    window_stride: int = 1
+    seed: int = 0
+    max_minutes: float = 30.0
+    log_root: str = "runs"
+    experiment: str = "acd_chunk10"
+    export: str = ""
+    device: str = "cpu"
+    torch_threads: int = 2
+
+
+@dataclass
+class ACDRunConfig:
+    model: ACDConfig = field(default_factory=ACDConfig)
+    train: ACDTrainCfg = field(default_factory=ACDTrainCfg)
+
+
+def load_episodes(cfg: ACDTrainCfg) -> tuple[list[np.ndarray], str]:
+    root = Path(cfg.data)
+    if (root / "manifest.jsonl").exists():
+        eps, _ = dataset_episodes(root)
+        if eps:
+            return eps, f"dataset {root} ({len(eps)} episodes)"
+    if cfg.synthetic_episodes > 0:
+        return synthetic_episodes(cfg.synthetic_episodes, seed=cfg.seed), f"synthetic ({cfg.synthetic_episodes})"
+    raise FileNotFoundError(f"no dataset at {root}; collect one (python -m tasks.collect) or set "
+                            f"train.synthetic_episodes")
+
+
+def code_stats(indices: torch.Tensor, codebook_size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per codebook: fraction of codes used, perplexity. `indices` [B, C, N_q]."""
+    flat = indices.reshape(-1, indices.shape[-1])
+    usage, perplexity = [], []
+    for q in range(flat.shape[1]):
+        counts = torch.bincount(flat[:, q], minlength=codebook_size).double()
+        p = counts / counts.sum()
+        usage.append(float((counts > 0).double().mean()))
+        nz = p[p > 0]
+        perplexity.append(float(torch.exp(-(nz * nz.log()).sum())))
+    return np.array(usage), np.array(perplexity)
+
+
+@torch.no_grad()
+def evaluate(model: ACDModel, data: torch.Tensor, batch: int = 4096) -> tuple[dict, np.ndarray, np.ndarray]:
+    model.eval()
+    recs, idxs = [], []
+    for i in range(0, len(data), batch):
+        r, ind, _ = model(data[i : i + batch])
+        recs.append(r.clamp(-1, 1))
+        idxs.append(ind)
+    model.train()
+    rec = torch.cat(recs)
+    metrics = reconstruction_metrics(data.cpu().numpy(), rec.cpu().numpy())
+    usage, perplexity = code_stats(torch.cat(idxs), model.cfg.codebook_size)
+    return metrics, usage, perplexity
+
+
+def train(cfg: ACDRunConfig, resume: bool = False) -> Path:
+    tc = cfg.train
+    torch.manual_seed(tc.seed)
+    torch.set_num_threads(tc.torch_threads)
+    run = Path(tc.log_root) / tc.experiment
+    run.mkdir(parents=True, exist_ok=True)
+    episodes, source = load_episodes(tc)
+    tr_idx, va_idx = split_episodes(len(episodes), tc.val_fraction, tc.seed)
+    train_x = torch.tensor(windows([episodes[i] for i in tr_idx], cfg.model.chunk_len, tc.window_stride))
+    val_x = torch.tensor(windows([episodes[i] for i in va_idx], cfg.model.chunk_len, 1))
+    print(f"ACD chunk {cfg.model.chunk_len}: {source}; {len(train_x)} train / {len(val_x)} val windows")
+    device = torch.device(tc.device)
+    train_x, val_x = train_x.to(device), val_x.to(device)
+    model = ACDModel(cfg.model).to(device)
+    opt = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
+    start_epoch, best, elapsed0 = 0, math.inf, 0.0
+    ckpt = run / "checkpoint.pt"
+    if resume:
+        if not ckpt.exists():
+            raise FileNotFoundError(f"--resume: no checkpoint at {ckpt}")
+        blob = torch.load(ckpt, map_location=device, weights_only=True)
+        model.load_state_dict(blob["model"])
+        opt.load_state_dict(blob["optimizer"])
+        start_epoch, best, elapsed0 = blob["epoch"] + 1, blob["best"], blob["elapsed"]
+        print(f"resumed at epoch {start_epoch}")
+    writer = SummaryWriter(str(run))
+    gen = torch.Generator(device="cpu").manual_seed(tc.seed + start_epoch)
+    t0 = time.time()
+    steps_per_epoch = max(1, math.ceil(len(train_x) / tc.batch_size))
+    for epoch in range(start_epoch, tc.epochs):
+        if elapsed0 + time.time() - t0 > tc.max_minutes * 60:
+            print("time budget reached")
+            break
+        perm = torch.randperm(len(train_x), generator=gen).to(device)
+        bar = tqdm(range(steps_per_epoch), desc=f"epoch {epoch}", leave=False)
+        for b in bar:
+            x = train_x[perm[b * tc.batch_size : (b + 1) * tc.batch_size]]
+            loss, parts = model.loss(x)
+            mse, commit = parts["mse"], parts["commitment"]
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            step = epoch * steps_per_epoch + b
+            if b % 10 == 0:
+                writer.add_scalar("loss/total", loss.item(), step)
+                writer.add_scalar("loss/mse", mse.item(), step)
+                writer.add_scalar("loss/commitment", commit.item(), step)
+                bar.set_postfix(mse=f"{mse.item():.2e}")
+        metrics, usage, perplexity = evaluate(model, val_x)
+        for k in ("mae", "psnr", "uqi", "aki"):
+            writer.add_scalar(f"val/{k}", metrics[k], epoch)
+        for q, (u, p) in enumerate(zip(usage, perplexity, strict=True)):
+            writer.add_scalar(f"codebook/usage_{q}", u, epoch)
+            writer.add_scalar(f"codebook/perplexity_{q}", p, epoch)
+        writer.flush()
+        print(f"epoch {epoch}: val mae {metrics['mae']:.4f} psnr {metrics['psnr']:.1f} usage {usage.round(2)}")
+        if metrics["mae"] < best:
+            best = metrics["mae"]
+            info = {"epoch": epoch, "val": metrics, "usage": usage.tolist(), "source": source,
+                    "train_windows": len(train_x), "val_windows": len(val_x),
+                    "val_episodes": [int(i) for i in va_idx]}
+            ACDTokenizer(model).save(run / "tokenizer.pt", info=info)
+        blob = {"model": model.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch, "best": best,
+                "elapsed": elapsed0 + time.time() - t0, "config": json.dumps(asdict(cfg))}
+        torch.save(blob, run / "checkpoint.pt.tmp")
+        (run / "checkpoint.pt.tmp").replace(ckpt)
+    writer.close()
+    if tc.export and (run / "tokenizer.pt").exists():
+        Path(tc.export).parent.mkdir(parents=True, exist_ok=True)
+        Path(tc.export).write_bytes((run / "tokenizer.pt").read_bytes())
+        print(f"exported {tc.export}")
+    return run
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--config", default="configs/acd_chunk10.yaml")
+    parser.add_argument("--resume", action="store_true")
+    parser.add_argument("overrides", nargs="*")
+    args = parser.parse_args(argv)
+    train(load_config(ACDRunConfig, args.config, args.overrides), resume=args.resume)
+
+
+if __name__ == "__main__":
+    main()

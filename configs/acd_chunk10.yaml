@@ -1,0 +1,15 @@
+# ACD tokenizer for chunks of 10 commands: 2 latent step(s) x 2 codebooks = 4 tokens per chunk.
+model:
+  chunk_len: 10
+  latent_steps: 2
+  dim: 512
+  num_quantizers: 2
+  codebook_size: 512
+train:
+  data: data/quard
+  epochs: 50
+  batch_size: 1024
+  lr: 3.0e-4
+  weight_decay: 1.0e-4
+  experiment: acd_chunk10
+  export: acd/assets/acd_chunk10.pt

@@ -1,0 +1,117 @@
+import numpy as np
+import pytest
+import torch
+
+from acd import ACDConfig, ACDModel, ACDTokenizer, TokenizerError, load_tokenizer
+from acd.data import split_episodes, synthetic_episodes, windows
+from acd.metrics import reconstruction_metrics
+from locomotion import commands as cmds
+from locomotion.config import load_config
+
+
+@pytest.mark.parametrize("n,c", [(1, 1), (5, 1), (10, 2)])
+def test_shapes_for_every_preset(n, c):
+    cfg = ACDConfig(chunk_len=n, latent_steps=c, dim=32, hidden=32, codebook_size=16, kmeans_init=False)
+    tok = ACDTokenizer(ACDModel(cfg))
+    chunks = torch.tensor(cmds.denormalize(np.zeros((3, n, 12))), dtype=torch.float32)
+    tokens = tok.encode(chunks)
+    assert tokens.shape == (3, c * 2) and tokens.dtype == torch.int64
+    assert tok.decode(tokens).shape == (3, n, 12)
+
+
+def test_presets_load():
+    from acd.train import ACDRunConfig
+
+    for n, tokens in [(1, 2), (5, 2), (10, 4)]:
+        cfg = load_config(ACDRunConfig, f"configs/acd_chunk{n}.yaml")
+        assert cfg.model.tokens_per_chunk == tokens
+
+
+def test_normalisation_round_trip():
+    tok = ACDTokenizer(ACDModel(ACDConfig(chunk_len=5, latent_steps=1, dim=16, hidden=16, codebook_size=8)))
+    x = torch.tensor(np.random.default_rng(0).uniform(cmds.COMMAND_LOW, cmds.COMMAND_HIGH, (4, 5, 12)),
+                     dtype=torch.float32)
+    torch.testing.assert_close(tok.denormalize(tok.normalize(x)), x, atol=1e-5, rtol=0)
+
+
+def test_tiny_model_overfits_and_discrete_dims_are_exact(tmp_path):
+    torch.manual_seed(0)
+    eps = synthetic_episodes(2, seed=1, length=120)
+    x = torch.tensor(windows(eps, 5, stride=4))
+    cfg = ACDConfig(chunk_len=5, latent_steps=1, dim=64, hidden=64, num_layers=2, codebook_size=64)
+    model = ACDModel(cfg)
+    opt = torch.optim.AdamW(model.parameters(), lr=2e-3)
+    for _ in range(250):
+        loss, _ = model.loss(x)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    tok = ACDTokenizer(model)
+    phys = torch.tensor(cmds.denormalize(x.numpy()), dtype=torch.float32)
+    rec = tok.reconstruct(phys)
+    mae = np.abs(cmds.normalize(rec.numpy()) - x.numpy()).mean()
+    assert mae < 0.05
+    disc = list(cmds.DISCRETE_DIMS)
+    np.testing.assert_allclose(rec.numpy()[..., disc], phys.numpy()[..., disc], atol=1e-5)
+    # save / load round trip keeps the tokens
+    tok.save(tmp_path / "t.pt", half=False)
+    again = load_tokenizer(tmp_path / "t.pt")
+    assert torch.equal(again.encode(phys), tok.encode(phys))
+
+
+def test_encode_is_deterministic():
+    torch.manual_seed(0)
+    tok = ACDTokenizer(ACDModel(ACDConfig(chunk_len=10, latent_steps=2, dim=32, hidden=32, codebook_size=16,
+                                          kmeans_init=False)))
+    x = torch.tensor(cmds.denormalize(windows(synthetic_episodes(1, length=50), 10)), dtype=torch.float32)
+    assert torch.equal(tok.encode(x), tok.encode(x))
+
+
+def test_bad_tokens_and_files_are_clear_errors(tmp_path):
+    tok = ACDTokenizer(ACDModel(ACDConfig(chunk_len=5, latent_steps=1, dim=16, hidden=16, codebook_size=8,
+                                          kmeans_init=False)))
+    with pytest.raises(ValueError, match=r"\[0, 8\)"):
+        tok.decode(torch.tensor([[0, 8]]))
+    with pytest.raises(ValueError, match="shape"):
+        tok.decode(torch.tensor([[0, 1, 2]]))
+    with pytest.raises(ValueError, match="shape"):
+        tok.encode(torch.zeros(2, 4, 12))
+    with pytest.raises(TokenizerError, match="not found"):
+        load_tokenizer(tmp_path / "missing.pt")
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"garbage")
+    with pytest.raises(TokenizerError, match="bad.pt"):
+        load_tokenizer(bad)
+    torch.save({"format": "something-else"}, tmp_path / "other.pt")
+    with pytest.raises(TokenizerError, match="not an ACD tokenizer"):
+        load_tokenizer(tmp_path / "other.pt")
+
+
+def test_metrics_match_their_definitions():
+    x = np.array([0.0, 0.5, -0.5, 1.0])
+    m = reconstruction_metrics(x, x)
+    assert m["mae"] == 0 and m["uqi"] == pytest.approx(1.0) and m["psnr"] > 100
+    y = x + 0.1
+    m = reconstruction_metrics(x, y)
+    assert m["mae"] == pytest.approx(0.1)
+    assert m["psnr"] == pytest.approx(10 * np.log10(1 / 0.01))
+
+
+def test_split_is_by_episode_and_deterministic():
+    tr, va = split_episodes(20, 0.15, seed=0)
+    assert len(va) == 3 and set(tr).isdisjoint(va) and len(tr) + len(va) == 20
+    tr2, va2 = split_episodes(20, 0.15, seed=0)
+    assert np.array_equal(va, va2)
+
+
+def test_quick_training_run(tmp_path):
+    from acd.train import ACDRunConfig, train
+
+    cfg = load_config(ACDRunConfig, "configs/acd_quick.yaml", [f"train.log_root={tmp_path}"])
+    run = train(cfg)
+    assert (run / "tokenizer.pt").exists() and (run / "checkpoint.pt").exists()
+    assert list(run.glob("events.out.tfevents.*"))
+    cfg2 = load_config(ACDRunConfig, "configs/acd_quick.yaml", [f"train.log_root={tmp_path}", "train.epochs=3"])
+    train(cfg2, resume=True)
+    tok = load_tokenizer(run / "tokenizer.pt")
+    assert tok.chunk_len == 5
