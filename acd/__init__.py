@@ -1,9 +1,9 @@
 """Stage 3: Action Chunk Discretization (ACD), the command-chunk tokenizer.
 
-    from acd import load_tokenizer
-    tok = load_tokenizer(10)
-    tokens = tok.encode(chunks)     # [B, 10, 12] physical -> LongTensor [B, 4]
-    chunks = tok.decode(tokens)     # -> [B, 10, 12]
+from acd import load_tokenizer
+tok = load_tokenizer(10)
+tokens = tok.encode(chunks)     # [B, 10, 12] physical -> LongTensor [B, 4]
+chunks = tok.decode(tokens)     # -> [B, 10, 12]
 """
 
 import locomotion  # noqa: F401  (sets rendering defaults before mujoco is imported elsewhere)

@@ -26,8 +26,9 @@ from acd.train import code_stats
 from locomotion import commands as cmds
 
 
-def heldout_windows(data: str, chunk_len: int, seed: int = 0, val_fraction: float = 0.15,
-                    synthetic: int = 0) -> np.ndarray:
+def heldout_windows(
+    data: str, chunk_len: int, seed: int = 0, val_fraction: float = 0.15, synthetic: int = 0
+) -> np.ndarray:
     root = Path(data)
     if (root / "manifest.jsonl").exists():
         episodes, _ = dataset_episodes(root)
@@ -57,12 +58,20 @@ def bench_one(tok, x_norm: np.ndarray, repeats: int = 3) -> dict:
         tok.decode(tokens)
     dec = repeats * len(phys) / (time.perf_counter() - t0)
     per_dim_mae = np.abs(x_norm - rec_norm).mean(axis=(0, 1))
-    return {**m, "discrete_exact": exact, "codebook_usage": float(usage.mean()),
-            "codebook_usage_per_codebook": usage.tolist(), "perplexity_per_codebook": perplexity.tolist(),
-            "tokens_per_chunk": tok.tokens_per_chunk, "tokens_per_command": tok.tokens_per_chunk / tok.chunk_len,
-            "encode_chunks_per_s": enc, "decode_chunks_per_s": dec, "heldout_windows": len(phys),
-            "mae_per_dim": dict(zip(cmds.COMMAND_NAMES, per_dim_mae.round(5).tolist(), strict=True)),
-            "_rec": rec_norm}
+    return {
+        **m,
+        "discrete_exact": exact,
+        "codebook_usage": float(usage.mean()),
+        "codebook_usage_per_codebook": usage.tolist(),
+        "perplexity_per_codebook": perplexity.tolist(),
+        "tokens_per_chunk": tok.tokens_per_chunk,
+        "tokens_per_command": tok.tokens_per_chunk / tok.chunk_len,
+        "encode_chunks_per_s": enc,
+        "decode_chunks_per_s": dec,
+        "heldout_windows": len(phys),
+        "mae_per_dim": dict(zip(cmds.COMMAND_NAMES, per_dim_mae.round(5).tolist(), strict=True)),
+        "_rec": rec_norm,
+    }
 
 
 def plot(results: dict, x_by_chunk: dict, path: Path, examples: int = 3) -> None:

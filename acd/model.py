@@ -89,8 +89,9 @@ class ACDModel(nn.Module):
 
     def _check(self, x: torch.Tensor) -> None:
         if x.ndim != 3 or x.shape[1] != self.cfg.chunk_len or x.shape[2] != cmds.COMMAND_DIM:
-            raise ValueError(f"expected chunks of shape [B, {self.cfg.chunk_len}, {cmds.COMMAND_DIM}], "
-                             f"got {tuple(x.shape)}")
+            raise ValueError(
+                f"expected chunks of shape [B, {self.cfg.chunk_len}, {cmds.COMMAND_DIM}], got {tuple(x.shape)}"
+            )
 
     def encode_latent(self, x_norm: torch.Tensor) -> torch.Tensor:
         """[B, N, 12] normalised -> [B, C, D] continuous latents."""
@@ -117,8 +118,12 @@ class ACDModel(nn.Module):
         err = (rec - x_norm) ** 2
         weighted = (err * weights).sum(-1).mean() / weights.sum()
         mse = err.mean()
-        return weighted + commit, {"mse": mse.detach(), "weighted_mse": weighted.detach(),
-                                   "commitment": commit.detach(), "indices": indices}
+        return weighted + commit, {
+            "mse": mse.detach(),
+            "weighted_mse": weighted.detach(),
+            "commitment": commit.detach(),
+            "indices": indices,
+        }
 
     def indices_to_tokens(self, indices: torch.Tensor) -> torch.Tensor:
         return indices.reshape(indices.shape[0], -1)

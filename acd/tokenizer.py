@@ -1,8 +1,8 @@
 """`ACDTokenizer`: the frozen tokenizer API the planner uses.
 
-    tok = load_tokenizer(10)                   # shipped acd/assets/acd_chunk10.pt
-    tokens = tok.encode(chunks)                # [B, 10, 12] physical -> LongTensor [B, 4]
-    chunks = tok.decode(tokens)                # -> [B, 10, 12] physical units, discrete dims exact
+tok = load_tokenizer(10)                   # shipped acd/assets/acd_chunk10.pt
+tokens = tok.encode(chunks)                # [B, 10, 12] physical -> LongTensor [B, 4]
+chunks = tok.decode(tokens)                # -> [B, 10, 12] physical units, discrete dims exact
 """
 
 from __future__ import annotations
@@ -78,8 +78,9 @@ class ACDTokenizer:
         if t.ndim != 2 or t.shape[1] != self.tokens_per_chunk:
             raise ValueError(f"tokens must have shape [B, {self.tokens_per_chunk}], got {tuple(t.shape)}")
         if t.numel() and (int(t.min()) < 0 or int(t.max()) >= self.codebook_size):
-            raise ValueError(f"token ids must be in [0, {self.codebook_size}); got range "
-                             f"[{int(t.min())}, {int(t.max())}]")
+            raise ValueError(
+                f"token ids must be in [0, {self.codebook_size}); got range [{int(t.min())}, {int(t.max())}]"
+            )
         zq = self.model.rvq.get_output_from_indices(self.model.tokens_to_indices(t))
         x = self.denormalize(self.model.decode_latent(zq))
         return torch.as_tensor(cmds.snap_discrete(x.cpu().numpy()), dtype=torch.float32, device=self.device)
@@ -89,8 +90,10 @@ class ACDTokenizer:
 
     # ---- files
     def save(self, path: str | Path, half: bool = True, info: dict | None = None) -> None:
-        state = {k: (v.half() if half and v.is_floating_point() and "rvq" not in k else v).cpu().clone()
-                 for k, v in self.model.state_dict().items()}
+        state = {
+            k: (v.half() if half and v.is_floating_point() and "rvq" not in k else v).cpu().clone()
+            for k, v in self.model.state_dict().items()
+        }
         blob = {"format": ACD_FORMAT, "config": asdict(self.cfg), "state_dict": state, "info": info or {}}
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)

@@ -64,8 +64,9 @@ def load_episodes(cfg: ACDTrainCfg) -> tuple[list[np.ndarray], str]:
             return eps, f"dataset {root} ({len(eps)} episodes)"
     if cfg.synthetic_episodes > 0:
         return synthetic_episodes(cfg.synthetic_episodes, seed=cfg.seed), f"synthetic ({cfg.synthetic_episodes})"
-    raise FileNotFoundError(f"no dataset at {root}; collect one (python -m tasks.collect) or set "
-                            f"train.synthetic_episodes")
+    raise FileNotFoundError(
+        f"no dataset at {root}; collect one (python -m tasks.collect) or set train.synthetic_episodes"
+    )
 
 
 def code_stats(indices: torch.Tensor, codebook_size: int) -> tuple[np.ndarray, np.ndarray]:
@@ -154,12 +155,24 @@ def train(cfg: ACDRunConfig, resume: bool = False) -> Path:
         print(f"epoch {epoch}: val mae {metrics['mae']:.4f} psnr {metrics['psnr']:.1f} usage {usage.round(2)}")
         if metrics["mae"] < best:
             best = metrics["mae"]
-            info = {"epoch": epoch, "val": metrics, "usage": usage.tolist(), "source": source,
-                    "train_windows": len(train_x), "val_windows": len(val_x),
-                    "val_episodes": [int(i) for i in va_idx]}
+            info = {
+                "epoch": epoch,
+                "val": metrics,
+                "usage": usage.tolist(),
+                "source": source,
+                "train_windows": len(train_x),
+                "val_windows": len(val_x),
+                "val_episodes": [int(i) for i in va_idx],
+            }
             ACDTokenizer(model).save(run / "tokenizer.pt", info=info)
-        blob = {"model": model.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch, "best": best,
-                "elapsed": elapsed0 + time.time() - t0, "config": json.dumps(asdict(cfg))}
+        blob = {
+            "model": model.state_dict(),
+            "optimizer": opt.state_dict(),
+            "epoch": epoch,
+            "best": best,
+            "elapsed": elapsed0 + time.time() - t0,
+            "config": json.dumps(asdict(cfg)),
+        }
         torch.save(blob, run / "checkpoint.pt.tmp")
         (run / "checkpoint.pt.tmp").replace(ckpt)
     writer.close()

@@ -124,10 +124,11 @@ class Task:
         success, failure = False, None
         if not self.world.physics_ok:
             failure = "unstable_physics"
-        elif state.fallen:
-            failure = "fell"
         else:
+            # the task's own verdict first: hitting an obstacle with the trunk is a collision, not a fall
             success, failure = self._evaluate()
+            if failure is None and state.fallen:
+                success, failure = False, "fell"
             if not success and failure is None and self.world.time >= self.time_limit_s - 1e-9:
                 failure = "timeout"
         self.last = StepInfo(success=success, failure=None if success else failure, time=self.world.time)

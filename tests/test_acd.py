@@ -29,8 +29,9 @@ def test_presets_load():
 
 def test_normalisation_round_trip():
     tok = ACDTokenizer(ACDModel(ACDConfig(chunk_len=5, latent_steps=1, dim=16, hidden=16, codebook_size=8)))
-    x = torch.tensor(np.random.default_rng(0).uniform(cmds.COMMAND_LOW, cmds.COMMAND_HIGH, (4, 5, 12)),
-                     dtype=torch.float32)
+    x = torch.tensor(
+        np.random.default_rng(0).uniform(cmds.COMMAND_LOW, cmds.COMMAND_HIGH, (4, 5, 12)), dtype=torch.float32
+    )
     torch.testing.assert_close(tok.denormalize(tok.normalize(x)), x, atol=1e-5, rtol=0)
 
 
@@ -61,15 +62,17 @@ def test_tiny_model_overfits_and_discrete_dims_are_exact(tmp_path):
 
 def test_encode_is_deterministic():
     torch.manual_seed(0)
-    tok = ACDTokenizer(ACDModel(ACDConfig(chunk_len=10, latent_steps=2, dim=32, hidden=32, codebook_size=16,
-                                          kmeans_init=False)))
+    tok = ACDTokenizer(
+        ACDModel(ACDConfig(chunk_len=10, latent_steps=2, dim=32, hidden=32, codebook_size=16, kmeans_init=False))
+    )
     x = torch.tensor(cmds.denormalize(windows(synthetic_episodes(1, length=50), 10)), dtype=torch.float32)
     assert torch.equal(tok.encode(x), tok.encode(x))
 
 
 def test_bad_tokens_and_files_are_clear_errors(tmp_path):
-    tok = ACDTokenizer(ACDModel(ACDConfig(chunk_len=5, latent_steps=1, dim=16, hidden=16, codebook_size=8,
-                                          kmeans_init=False)))
+    tok = ACDTokenizer(
+        ACDModel(ACDConfig(chunk_len=5, latent_steps=1, dim=16, hidden=16, codebook_size=8, kmeans_init=False))
+    )
     with pytest.raises(ValueError, match=r"\[0, 8\)"):
         tok.decode(torch.tensor([[0, 8]]))
     with pytest.raises(ValueError, match="shape"):

@@ -5,8 +5,20 @@ from locomotion import commands as cmds
 
 
 def test_layout_matches_the_paper():
-    assert cmds.COMMAND_NAMES == ("vx", "vy", "wz", "theta1", "theta2", "theta3", "step_frequency", "body_height",
-                                  "pitch", "stance_width", "foot_swing_height", "terminate")
+    assert cmds.COMMAND_NAMES == (
+        "vx",
+        "vy",
+        "wz",
+        "theta1",
+        "theta2",
+        "theta3",
+        "step_frequency",
+        "body_height",
+        "pitch",
+        "stance_width",
+        "foot_swing_height",
+        "terminate",
+    )
     assert cmds.COMMAND_DIM == 12
 
 

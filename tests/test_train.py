@@ -23,8 +23,9 @@ def test_quick_training_logs_checkpoints_resumes_and_exports(tmp_path):
     policy = load_walker(run / "walker.pt")
     assert policy(torch.zeros(1, policy.obs_dim)).shape == (1, 12)
     # resume continues the iteration count
-    cfg2 = load_config(WalkerConfig, "configs/walker_quick.yaml", [f"train.log_root={tmp_path}",
-                                                                   "train.max_iterations=5"])
+    cfg2 = load_config(
+        WalkerConfig, "configs/walker_quick.yaml", [f"train.log_root={tmp_path}", "train.max_iterations=5"]
+    )
     train(cfg2, resume=True)
     assert latest_checkpoint(run).name == "model_4.pt"
 

@@ -1,0 +1,255 @@
+"""Closed-loop evaluation suite: success per task and split, with real (simulated) latency.
+
+    python -m tasks.evaluate --planner expert --tasks all --split all --episodes 50 --json
+    python -m tasks.evaluate --planner quart-online-10 --latency fuyu-8b --episodes 5
+
+The walker runs at 50 Hz; the planner is queried asynchronously (`tasks.loop`): an answer
+to a query issued at simulated time t arrives at t + L. `--hold last|stop` sets what
+the robot does once a chunk runs out. Evaluation seeds are disjoint from the collection
+seeds (`--seed`, default 100000). Results (JSON + Markdown table) go to `--out`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from tasks import SPLITS, TASKS, make_task
+from tasks.latency import make_latency
+from tasks.loop import ExpertPlanner, run_episode
+from tasks.parallel import run_jobs
+
+PLANNERS = ("expert", "quart", "quart-online-1", "quart-online-5", "quart-online-10")
+_W: dict[str, Any] = {}
+
+
+def build_planner(name: str, device: str = "cpu"):
+    """The planner object; learned planners come from `vla` (a missing checkpoint is an error)."""
+    if name not in PLANNERS:
+        raise SystemExit(f"unknown planner {name!r}; choose from {PLANNERS}")
+    if name == "expert":
+        return ExpertPlanner()
+    try:
+        from vla import load_planner
+    except ImportError as exc:
+        raise SystemExit(f"planner {name!r} needs the vla package, which is not available: {exc}") from exc
+    return load_planner(name, device=device)
+
+
+def load_instructions(path: Path) -> list[dict[str, Any]]:
+    """[{task, split, instruction}] from a YAML/JSON file; malformed input is a clear error."""
+    if not path.is_file():
+        raise SystemExit(f"instructions file not found: {path}")
+    try:
+        data = yaml.safe_load(path.read_text())  # JSON is YAML
+    except yaml.YAMLError as exc:
+        raise SystemExit(f"{path}: not valid YAML/JSON: {exc}") from exc
+    items = data.get("instructions") if isinstance(data, dict) else data
+    if not isinstance(items, list) or not items:
+        raise SystemExit(f"{path}: expected a list of {{task, split, instruction(s)}} entries")
+    out = []
+    for i, item in enumerate(items):
+        if not isinstance(item, dict) or "task" not in item:
+            raise SystemExit(f"{path}: entry {i} needs a 'task'")
+        if item["task"] not in TASKS:
+            raise SystemExit(f"{path}: entry {i}: unknown task {item['task']!r}")
+        split = item.get("split", "seen")
+        if split not in SPLITS:
+            raise SystemExit(f"{path}: entry {i}: unknown split {split!r}")
+        texts = item.get("instructions", item.get("instruction"))
+        texts = [texts] if isinstance(texts, str) else texts
+        if not texts or not all(isinstance(t, str) and t.strip() for t in texts):
+            raise SystemExit(f"{path}: entry {i}: 'instruction' must be a non-empty string or list of strings")
+        out.extend({"task": item["task"], "split": split, "instruction": t} for t in texts)
+    return out
+
+
+def _init(planner: str, latency: str, scale: float, hold: str, walker: str | None, image_size: int) -> None:
+    import torch
+
+    from locomotion import load_walker
+
+    torch.set_num_threads(1)
+    _W.update(
+        planner=build_planner(planner),
+        latency=make_latency(latency, scale),
+        hold=hold,
+        walker=load_walker(walker),
+        image_size=image_size,
+    )
+
+
+def _episode(job: dict[str, Any]) -> dict[str, Any]:
+    task = make_task(
+        job["task"],
+        job["split"],
+        job["seed"],
+        image_size=_W["image_size"],
+        walker=_W["walker"],
+        instruction=job.get("instruction"),
+        render=_W["planner"].name != "expert" or job["video"],
+    )
+    frames: list[np.ndarray] = []
+
+    def grab(t, command, obs):
+        if t.steps % 2 == 0:
+            frames.append(video_frame(t, obs))
+
+    t0 = time.time()
+    res = run_episode(
+        task, _W["planner"], job["seed"], latency=_W["latency"], hold=_W["hold"], on_step=grab if job["video"] else None
+    )
+    if job["video"] and frames:
+        import imageio.v2 as imageio
+
+        Path(job["video_dir"]).mkdir(parents=True, exist_ok=True)
+        imageio.mimwrite(
+            Path(job["video_dir"]) / f"{job['task']}_{job['split']}_{job['seed']}.mp4",
+            frames,
+            fps=25,
+            macro_block_size=8,
+        )
+    task.close()
+    return {
+        "task": res.task,
+        "split": res.split,
+        "seed": res.seed,
+        "success": res.success,
+        "failure": res.failure,
+        "sim_time": res.sim_time,
+        "queries": res.queries,
+        "command_rate_hz": res.command_rate_hz,
+        "held_steps": res.held_steps,
+        "wall_s": time.time() - t0,
+        "instruction": res.instruction,
+    }
+
+
+def video_frame(task, obs) -> np.ndarray:
+    """Third-person view + egocentric view, instruction overlaid."""
+    from PIL import Image, ImageDraw
+
+    third = task.render_third_person(320, 240)
+    ego = np.array(Image.fromarray(obs["image"]).resize((240, 240), Image.NEAREST))
+    frame = Image.fromarray(np.concatenate([third, ego], axis=1))
+    draw = ImageDraw.Draw(frame)
+    draw.rectangle([0, 0, 560, 14], fill=(0, 0, 0))
+    draw.text((4, 2), f"{task.instruction}  t={task.world.time:4.1f}s", fill=(255, 255, 255))
+    return np.array(frame)
+
+
+def summarize(results: list[dict], planner: str, latency: str) -> dict[str, Any]:
+    success: dict[str, dict[str, float]] = {}
+    failures: dict[str, dict[str, dict[str, int]]] = {}
+    episodes: dict[str, dict[str, int]] = {}
+    for task in sorted({r["task"] for r in results}):
+        for split in sorted({r["split"] for r in results if r["task"] == task}):
+            rs = [r for r in results if r["task"] == task and r["split"] == split]
+            success.setdefault(task, {})[split] = float(np.mean([r["success"] for r in rs]))
+            episodes.setdefault(task, {})[split] = len(rs)
+            failures.setdefault(task, {})[split] = dict(Counter(r["failure"] for r in rs if r["failure"]))
+    splits = sorted({r["split"] for r in results})
+    average = {s: float(np.mean([success[t][s] for t in success if s in success[t]])) for s in splits}
+    return {
+        "planner": planner,
+        "latency": latency,
+        "success": success,
+        "average": average,
+        "episodes": episodes,
+        "total_episodes": len(results),
+        "failures": failures,
+        "command_rate_hz": float(np.mean([r["command_rate_hz"] for r in results])) if results else 0.0,
+        "queries_per_episode": float(np.mean([r["queries"] for r in results])) if results else 0.0,
+    }
+
+
+def markdown_table(summary: dict[str, Any]) -> str:
+    splits = sorted(summary["average"])
+    head = "| task | " + " | ".join(splits) + " |\n|---|" + "---|" * len(splits) + "\n"
+    rows = "".join(
+        f"| {t} | " + " | ".join(f"{summary['success'][t].get(s, float('nan')):.2f}" for s in splits) + " |\n"
+        for t in summary["success"]
+    )
+    avg = "| **average** | " + " | ".join(f"{summary['average'][s]:.2f}" for s in splits) + " |\n"
+    return (
+        f"planner `{summary['planner']}`, latency `{summary['latency']}`, effective command rate "
+        f"{summary['command_rate_hz']:.1f} Hz\n\n" + head + rows + avg
+    )
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--planner", default="expert", help=f"one of {PLANNERS}")
+    parser.add_argument("--tasks", default="all")
+    parser.add_argument("--split", default="seen", help="seen | unseen_visual | unseen_language | all | a,b")
+    parser.add_argument("--episodes", type=int, default=5, help="per task and split")
+    parser.add_argument("--latency", default="none", help="none | measured | a profile in configs/latency.yaml")
+    parser.add_argument("--latency-scale", type=float, default=1.0)
+    parser.add_argument("--hold", default="last", choices=["last", "stop"])
+    parser.add_argument("--seed", type=int, default=100000)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--image-size", type=int, default=64)
+    parser.add_argument("--walker", default=None)
+    parser.add_argument("--video", type=int, default=0, help="mp4s of the first K episodes per task/split")
+    parser.add_argument("--instructions", type=Path, default=None)
+    parser.add_argument("--out", type=Path, default=Path("results"))
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args(argv)
+
+    from tasks.collect import parse_list
+
+    tasks = parse_list(args.tasks, list(TASKS), "task(s)")
+    splits = parse_list(args.split, SPLITS, "split(s)")
+    make_latency(args.latency)  # validate before any simulation
+    build_planner(args.planner)  # a missing checkpoint fails here, not in a worker
+    jobs = []
+    video_dir = str(args.out / "videos" / f"{args.planner}_{args.latency}")
+    if args.instructions is not None:
+        for k, item in enumerate(load_instructions(args.instructions)):
+            for i in range(args.episodes):
+                jobs.append({**item, "seed": args.seed + i, "video": i < args.video, "video_dir": video_dir, "id": k})
+    else:
+        for task in tasks:
+            for split in splits:
+                for i in range(args.episodes):
+                    jobs.append(
+                        {
+                            "task": task,
+                            "split": split,
+                            "seed": args.seed + i,
+                            "video": i < args.video,
+                            "video_dir": video_dir,
+                        }
+                    )
+    results = list(
+        run_jobs(
+            _episode,
+            jobs,
+            args.workers,
+            _init,
+            (args.planner, args.latency, args.latency_scale, args.hold, args.walker, args.image_size),
+            desc=f"eval {args.planner}",
+            progress=not args.json,
+            postfix=lambda rs: f"success={sum(r['success'] for r in rs)}/{len(rs)}",
+        )
+    )
+    summary = summarize(results, args.planner, args.latency)
+    args.out.mkdir(parents=True, exist_ok=True)
+    stem = f"{args.planner}_{args.latency}"
+    (args.out / f"{stem}.json").write_text(json.dumps({**summary, "runs": results}, indent=1))
+    (args.out / f"{stem}.md").write_text(markdown_table(summary))
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(markdown_table(summary))
+
+
+if __name__ == "__main__":
+    main()

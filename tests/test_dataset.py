@@ -1,0 +1,79 @@
+import json
+
+import numpy as np
+import pytest
+
+from locomotion.policy import SHIPPED_WALKER
+from tasks.collect import collect
+from tasks.dataset import ChunkDataset, load_manifest, write_episode
+
+needs_walker = pytest.mark.skipif(not SHIPPED_WALKER.is_file(), reason="no shipped walker yet")
+
+
+def fake_episode(root, task, seed, steps=40, success=True):
+    cmds = np.tile(np.arange(12, dtype=np.float32), (steps, 1)) + np.arange(steps, dtype=np.float32)[:, None]
+    arrays = {
+        "commands": cmds,
+        "proprio": np.zeros((steps, 23), np.float32),
+        "position": np.zeros((steps, 3), np.float32),
+        "yaw": np.zeros(steps, np.float32),
+        "images": np.full((steps // 5, 8, 8, 3), seed, np.uint8),
+        "image_steps": np.arange(0, steps, 5, dtype=np.int32),
+    }
+    sub = "episodes" if success else "failed"
+    path = root / sub / task / "seen" / f"{seed:06d}.npz"
+    meta = {
+        "task": task,
+        "split": "seen",
+        "seed": seed,
+        "instruction": f"go {seed}",
+        "success": success,
+        "failure": None,
+        "length": steps,
+        "version": 1,
+    }
+    write_episode(path, arrays, meta)
+    return path
+
+
+def test_round_trip_and_chunks_of_any_length(tmp_path):
+    fake_episode(tmp_path, "go_to", 1)
+    fake_episode(tmp_path, "go_to", 2, success=False)
+    for n in (1, 5, 10):
+        ds = ChunkDataset(tmp_path, chunk_len=n)
+        assert len(ds) == 8  # only the successful episode, one sample per frame
+        s = ds[3]
+        assert s["chunk"].shape == (n, 12) and s["image"].shape == (8, 8, 3)
+        assert s["step"] == 15 and s["chunk"][0, 0] == 15 and s["instruction"] == "go 1"
+    # past the end the chunk repeats the last command
+    ds = ChunkDataset(tmp_path, chunk_len=10)
+    last = ds[7]["chunk"]
+    assert last[-1, 0] == 39 and last[-2, 0] == 39
+    # images are views into the loaded episode, not copies
+    assert np.shares_memory(ds[0]["image"], ds.episodes[0].images)
+
+
+def test_manifest_recovers_unlisted_files_and_torn_lines(tmp_path):
+    fake_episode(tmp_path, "crawl", 5)
+    (tmp_path / "manifest.jsonl").write_text('{"task": "crawl", "spl')  # torn line
+    entries = load_manifest(tmp_path)
+    assert len(entries) == 1 and entries[0]["seed"] == 5
+
+
+def test_missing_dataset_is_clear_error(tmp_path):
+    with pytest.raises(FileNotFoundError, match="tasks.collect"):
+        ChunkDataset(tmp_path / "nothing", chunk_len=5)
+
+
+@needs_walker
+def test_collection_resumes_without_duplicates(tmp_path):
+    out = tmp_path / "ds"
+    first = collect(out, ["go_to"], ["seen"], episodes=1, workers=1, image_every=10, progress=False)
+    assert first["episodes"] == 1
+    # simulate an interrupted run: a half-written temp file and a lost manifest line
+    (out / "episodes" / "go_to" / "seen").mkdir(parents=True, exist_ok=True)
+    (out / "episodes" / "go_to" / "seen" / "000001.npz.123.tmp").write_bytes(b"partial")
+    second = collect(out, ["go_to"], ["seen"], episodes=2, workers=1, image_every=10, progress=False)
+    assert second["episodes"] == 1 and second["skipped"] == 1
+    lines = [json.loads(x) for x in (out / "manifest.jsonl").read_text().splitlines()]
+    assert sorted(e["seed"] for e in lines) == [0, 1]

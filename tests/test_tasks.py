@@ -1,0 +1,132 @@
+"""Task suite: deterministic builds, success/failure detectors on scripted situations, experts."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from locomotion import commands as cmds
+from locomotion.policy import SHIPPED_WALKER, load_walker
+from tasks import SPLITS, TASKS, make_task
+from tasks.loop import ExpertPlanner, run_episode
+from tasks.vocab import instruction_templates
+
+needs_walker = pytest.mark.skipif(not SHIPPED_WALKER.is_file(), reason="no shipped walker yet")
+
+
+@pytest.fixture(scope="module")
+def walker():
+    if SHIPPED_WALKER.is_file():
+        return load_walker()
+    from locomotion.policy import WalkerPolicy
+
+    return WalkerPolicy()  # untrained, only for scene tests
+
+
+def teleport(task, x, y, yaw=0.0, z=None):
+    d = task.world.data
+    d.qpos[0:2] = [x, y]
+    if z is not None:
+        d.qpos[2] = z
+    d.qpos[3:7] = [np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)]
+    d.qvel[:] = 0
+    mujoco.mj_forward(task.world.model, d)
+
+
+@pytest.mark.parametrize("name", sorted(TASKS))
+def test_builds_and_resets_deterministically(name, walker):
+    a = make_task(name, "seen", seed=3, walker=walker)
+    b = make_task(name, "seen", seed=3, walker=walker)
+    oa, ob = a.reset(), b.reset()
+    assert a.instruction == b.instruction and a.layout == b.layout
+    np.testing.assert_array_equal(oa["image"], ob["image"])
+    assert oa["image"].shape == (64, 64, 3)
+    c = make_task(name, "seen", seed=4, walker=walker)
+    c.reset()
+    assert c.layout != a.layout
+
+
+def test_splits_use_their_vocabulary(walker):
+    seen = make_task("go_to", "seen", seed=0, walker=walker)
+    seen.reset()
+    unseen = make_task("go_to", "unseen_visual", seed=0, walker=walker)
+    unseen.reset()
+    assert {o["color"] for o in seen.layout["objects"]} <= {"blue", "green", "red", "yellow"}
+    assert {o["color"] for o in unseen.layout["objects"]} <= {"gold", "orange", "pink", "purple"}
+    lang = make_task("go_to", "unseen_language", seed=0, walker=walker)
+    lang.reset()
+    templates = instruction_templates()["tasks"]["go_to"]
+    assert any(lang.instruction.startswith(t.split("{")[0]) for t in templates["unseen_language"])
+
+
+def test_user_instruction_is_used(walker):
+    task = make_task("crawl", "seen", seed=0, walker=walker, instruction="please crawl, little robot")
+    assert task.reset()["instruction"] == "please crawl, little robot"
+
+
+def test_bad_names_are_clear_errors():
+    with pytest.raises(ValueError, match="unknown task"):
+        make_task("fly")
+    with pytest.raises(ValueError, match="unknown split"):
+        make_task("go_to", split="unseen")
+    assert set(SPLITS) == {"seen", "unseen_visual", "unseen_language"}
+
+
+def test_reaching_is_success(walker):
+    task = make_task("go_to", seed=1, walker=walker)
+    task.reset()
+    tx, ty = task.target_xy()
+    teleport(task, tx - 0.8, ty)
+    _, info = task.step(cmds.make_command("trot"))
+    assert info.success
+
+
+def test_touching_the_bar_fails(walker):
+    task = make_task("crawl", seed=1, walker=walker)
+    task.reset()
+    teleport(task, task.layout["bar_x"], task.layout["bar_y"], z=0.32)
+    _, info = task.step(cmds.make_command("trot"))
+    assert info.failure == "touched_bar"
+
+
+def test_ball_in_and_out_of_the_tray(walker):
+    task = make_task("unload", seed=1, walker=walker)
+    task.reset()
+    d, m = task.world.data, task.world.model
+    adr = task._ball_qpos
+    tx, ty = task.tray_xy()
+    d.qpos[adr : adr + 3] = [tx, ty, 0.04]
+    d.qvel[task._ball_dof : task._ball_dof + 6] = 0
+    mujoco.mj_forward(m, d)
+    info = None
+    for _ in range(10):
+        _, info = task.step(cmds.make_command("trot"))
+        if info.done:
+            break
+    assert info.success
+    task.reset()
+    d, m = task.world.data, task.world.model  # reset builds a fresh world
+    d.qpos[adr : adr + 3] = [1.0, -2.0, 0.03]
+    mujoco.mj_forward(m, d)
+    _, info = task.step(cmds.make_command("trot"))
+    assert info.failure == "ball_dropped"
+
+
+def test_falling_fails(walker):
+    task = make_task("go_to", seed=1, walker=walker)
+    task.reset()
+    d = task.world.data
+    d.qpos[3:7] = [0.0, 1.0, 0.0, 0.0]  # upside down
+    d.qpos[2] = 0.15
+    mujoco.mj_forward(task.world.model, d)
+    _, info = task.step(cmds.make_command("trot"))
+    assert info.failure == "fell"
+
+
+@needs_walker
+@pytest.mark.parametrize("name", sorted(TASKS))
+def test_expert_solves_each_task(name, walker):
+    solved = 0
+    for seed in (11, 12):
+        task = make_task(name, "seen", seed=seed, walker=walker, render=False)
+        solved += run_episode(task, ExpertPlanner(), seed).success
+    assert solved >= 1, f"expert failed {name} on both seeds"
