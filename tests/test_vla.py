@@ -1,0 +1,159 @@
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from acd import ACDConfig, ACDModel, ACDTokenizer
+from locomotion import commands as cmds
+from locomotion.config import load_config
+from tests.test_dataset import fake_episode
+from vla.actions import ACDVocab, BinVocab
+from vla.model import VLAConfig, VLAModel
+from vla.planner import Planner, PlannerError, load_planner, save_planner
+from vla.text import HashingEncoder
+
+TINY = dict(hidden=32, layers=1, heads=2, mlp=64, text_encoder="hashing")
+
+
+def tiny_acd_vocab(chunk_len=10, latent=2):
+    torch.manual_seed(0)
+    tok = ACDTokenizer(
+        ACDModel(
+            ACDConfig(chunk_len=chunk_len, latent_steps=latent, dim=16, hidden=16, codebook_size=32, kmeans_init=False)
+        )
+    )
+    return ACDVocab(tok)
+
+
+def vocabs():
+    return {"quart": BinVocab(), "quart-online-10": tiny_acd_vocab(10, 2), "quart-online-5": tiny_acd_vocab(5, 1)}
+
+
+def test_bin_round_trip():
+    v = BinVocab()
+    raw = cmds.snap_discrete(np.random.default_rng(0).uniform(cmds.COMMAND_LOW, cmds.COMMAND_HIGH, (50, 1, 12)))
+    x = torch.tensor(raw, dtype=torch.float32)
+    dec = v.decode(v.encode(x))
+    width = torch.tensor((cmds.COMMAND_HIGH - cmds.COMMAND_LOW) / 256, dtype=torch.float32)
+    assert (torch.abs(dec - x) <= width / 2 + 1e-5).all()
+
+
+def test_acd_round_trip_inside_the_vocab():
+    v = tiny_acd_vocab()
+    x = torch.tensor(cmds.denormalize(np.zeros((3, 10, 12))), dtype=torch.float32)
+    ids = v.encode(x)
+    assert ids.shape == (3, 4)
+    torch.testing.assert_close(v.decode(ids), v.tok.decode(ids - v._offsets()))
+    with pytest.raises(ValueError, match="allowed range"):
+        v.decode(torch.tensor([[0, 0, 0, 0]]))  # position 1 must be in codebook 1's range
+
+
+@pytest.mark.parametrize("variant", ["quart", "quart-online-10", "quart-online-5"])
+def test_decoding_emits_only_valid_ids_and_physical_commands(variant):
+    vocab = vocabs()[variant]
+    torch.manual_seed(1)
+    model = VLAModel(VLAConfig(variant=variant, **TINY), vocab.vocab_size, vocab.tokens_per_query)
+    planner = Planner(model, vocab, text_encoder=HashingEncoder())
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        img = rng.integers(0, 255, (64, 64, 3), dtype=np.uint8)
+        commands, info = planner.act_raw(img, "go to the red ball", rng.normal(size=23))
+        for p, t in enumerate(info["token_ids"]):
+            lo, hi = vocab.allowed_range(p)
+            assert lo <= t < hi
+        assert commands.shape == (vocab.commands_per_query, 12)
+        assert (commands >= cmds.COMMAND_LOW - 1e-5).all() and (commands <= cmds.COMMAND_HIGH + 1e-5).all()
+        assert info["tokens"] == vocab.tokens_per_query and info["wall_time_s"] > 0
+
+
+def test_model_overfits_a_tiny_dataset():
+    torch.manual_seed(0)
+    vocab = BinVocab()
+    model = VLAModel(VLAConfig(variant="quart", **TINY), vocab.vocab_size, vocab.tokens_per_query)
+    rng = np.random.default_rng(0)
+    images = torch.tensor(rng.integers(0, 255, (8, 64, 64, 3)), dtype=torch.uint8)
+    text = HashingEncoder().encode([f"go to thing {i}" for i in range(8)])
+    proprio = torch.zeros(8, 23)
+    chunks = torch.tensor(rng.uniform(cmds.COMMAND_LOW, cmds.COMMAND_HIGH, (8, 1, 12)), dtype=torch.float32)
+    targets = vocab.encode(chunks)
+    opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
+    for _ in range(200):
+        loss = torch.nn.functional.cross_entropy(model(images, text, proprio, targets).flatten(0, 1), targets.flatten())
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    allowed = [vocab.allowed_range(p) for p in range(12)]
+    ids = model.generate(images, text, proprio, allowed)
+    assert (ids == targets).float().mean() > 0.95
+
+
+def test_wrong_variant_or_corrupt_checkpoint_is_clear_error(tmp_path):
+    vocab = BinVocab()
+    model = VLAModel(VLAConfig(variant="quart", **TINY), vocab.vocab_size, vocab.tokens_per_query)
+    save_planner(tmp_path / "p.pt", model)
+    loaded = load_planner(tmp_path / "p.pt")
+    assert loaded.name == "quart"
+    with pytest.raises(PlannerError, match="not 'quart-online-10'"):
+        load_planner(tmp_path / "p.pt", expect_variant="quart-online-10")
+    (tmp_path / "bad.pt").write_bytes(b"nope")
+    with pytest.raises(PlannerError, match="bad.pt"):
+        load_planner(tmp_path / "bad.pt")
+    with pytest.raises(PlannerError, match="not found"):
+        load_planner(tmp_path / "missing.pt")
+
+
+def make_fake_dataset(root, n=4):
+    for seed in range(n):
+        path = fake_episode(root, "go_to", seed, steps=40)
+        with np.load(path) as z:
+            arrays = {k: z[k] for k in z.files if k != "meta"}
+        arrays["images"] = np.random.default_rng(seed).integers(0, 255, (8, 64, 64, 3), dtype=np.uint8)
+        arrays["commands"] = np.tile(cmds.make_command("trot", vx=0.1 * seed), (40, 1)).astype(np.float32)
+        from tasks.dataset import read_meta, write_episode
+
+        write_episode(path, arrays, read_meta(path))
+
+
+def test_quick_training_and_resume(tmp_path):
+    from vla.train import VLARunConfig, train
+
+    make_fake_dataset(tmp_path / "ds")
+    cfg = load_config(
+        VLARunConfig, "configs/vla_quick.yaml", [f"train.data={tmp_path / 'ds'}", f"train.log_root={tmp_path}"]
+    )
+    run = train(cfg)
+    assert (run / "planner.pt").exists() and list(run.glob("events.out.tfevents.*"))
+    cfg2 = load_config(
+        VLARunConfig,
+        "configs/vla_quick.yaml",
+        [f"train.data={tmp_path / 'ds'}", f"train.log_root={tmp_path}", "train.steps=9"],
+    )
+    train(cfg2, resume=True)
+    assert load_planner(run / "planner.pt").name == "quart"
+
+
+def test_ddp_two_cpu_processes(tmp_path):
+    make_fake_dataset(tmp_path / "ds")
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--standalone",
+        "--nproc_per_node",
+        "2",
+        "-m",
+        "vla.train",
+        "--config",
+        "configs/vla_quick.yaml",
+        f"train.data={tmp_path / 'ds'}",
+        f"train.log_root={tmp_path}",
+        "train.steps=4",
+        "train.eval_every=2",
+    ]
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert (tmp_path / "vla_quick" / "planner.pt").exists()

@@ -1,0 +1,113 @@
+"""Action vocabularies: how a planner's answer becomes tokens and back.
+
+Both share one id space per model: ``[0, vocab_size)`` are action tokens, ``bos_id =
+vocab_size`` starts the answer. Position p of an answer may only hold the ids in
+``allowed_range(p)`` (constrained decoding):
+
+- `BinVocab` (QUART): 256 uniform bins per command dimension over the ranges of
+  `locomotion.commands`, 12 tokens per step, one step per query; dimension d uses ids
+  ``[256 d, 256 (d + 1))``. Bin b decodes to the bin centre. (QUART's code binned with
+  ``int((x - min) / (max - min) * 255)``; centres halve the worst-case error.)
+- `ACDVocab` (QUART-Online): the frozen ACD tokenizer's codes, C * N_q tokens per chunk
+  of N commands; codebook q uses ids ``[K q, K (q + 1))``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from locomotion import commands as cmds
+
+NUM_BINS = 256
+
+
+class BinVocab:
+    name = "bins"
+
+    def __init__(self, num_bins: int = NUM_BINS) -> None:
+        self.num_bins = num_bins
+        self.commands_per_query = 1
+        self.tokens_per_query = cmds.COMMAND_DIM
+        self.vocab_size = num_bins * cmds.COMMAND_DIM
+        self.bos_id = self.vocab_size
+        self._low = torch.tensor(cmds.COMMAND_LOW, dtype=torch.float32)
+        self._high = torch.tensor(cmds.COMMAND_HIGH, dtype=torch.float32)
+
+    def allowed_range(self, position: int) -> tuple[int, int]:
+        return position * self.num_bins, (position + 1) * self.num_bins
+
+    def encode(self, chunks: torch.Tensor) -> torch.Tensor:
+        """[B, 1, 12] physical -> [B, 12] ids."""
+        x = torch.as_tensor(chunks, dtype=torch.float32)[:, 0]
+        frac = (x - self._low) / (self._high - self._low)
+        bins = torch.clamp((frac * self.num_bins).floor().long(), 0, self.num_bins - 1)
+        return bins + torch.arange(cmds.COMMAND_DIM) * self.num_bins
+
+    def decode(self, ids: torch.Tensor) -> torch.Tensor:
+        """[B, 12] ids -> [B, 1, 12] physical (bin centres, discrete dims snapped)."""
+        ids = torch.as_tensor(ids).long().cpu()
+        self.check(ids)
+        bins = ids - torch.arange(cmds.COMMAND_DIM) * self.num_bins
+        x = self._low + (bins.float() + 0.5) / self.num_bins * (self._high - self._low)
+        return torch.as_tensor(cmds.snap_discrete(x.numpy()), dtype=torch.float32)[:, None, :]
+
+    def check(self, ids: torch.Tensor) -> None:
+        if ids.ndim != 2 or ids.shape[1] != self.tokens_per_query:
+            raise ValueError(f"expected ids of shape [B, {self.tokens_per_query}], got {tuple(ids.shape)}")
+        for p in range(self.tokens_per_query):
+            lo, hi = self.allowed_range(p)
+            if ((ids[:, p] < lo) | (ids[:, p] >= hi)).any():
+                raise ValueError(f"token at position {p} outside its allowed range [{lo}, {hi})")
+
+
+class ACDVocab:
+    name = "acd"
+
+    def __init__(self, tokenizer) -> None:
+        self.tok = tokenizer
+        self.K = tokenizer.codebook_size
+        self.nq = tokenizer.cfg.num_quantizers
+        self.commands_per_query = tokenizer.chunk_len
+        self.tokens_per_query = tokenizer.tokens_per_chunk
+        self.vocab_size = self.K * self.nq
+        self.bos_id = self.vocab_size
+
+    def allowed_range(self, position: int) -> tuple[int, int]:
+        q = position % self.nq
+        return q * self.K, (q + 1) * self.K
+
+    def _offsets(self) -> torch.Tensor:
+        return (torch.arange(self.tokens_per_query) % self.nq) * self.K
+
+    def encode(self, chunks: torch.Tensor) -> torch.Tensor:
+        return self.tok.encode(chunks).cpu() + self._offsets()
+
+    def decode(self, ids: torch.Tensor) -> torch.Tensor:
+        ids = torch.as_tensor(ids).long().cpu()
+        self.check(ids)
+        return self.tok.decode(ids - self._offsets()).cpu()
+
+    def check(self, ids: torch.Tensor) -> None:
+        if ids.ndim != 2 or ids.shape[1] != self.tokens_per_query:
+            raise ValueError(f"expected ids of shape [B, {self.tokens_per_query}], got {tuple(ids.shape)}")
+        for p in range(self.tokens_per_query):
+            lo, hi = self.allowed_range(p)
+            if ((ids[:, p] < lo) | (ids[:, p] >= hi)).any():
+                raise ValueError(f"token at position {p} outside its allowed range [{lo}, {hi})")
+
+
+def make_vocab(variant: str, tokenizer_source=None):
+    """'quart' -> BinVocab; 'quart-online-N' -> ACDVocab over the shipped chunk-N tokenizer."""
+    if variant == "quart":
+        return BinVocab()
+    if variant.startswith("quart-online-"):
+        from acd import load_tokenizer
+
+        n = int(variant.rsplit("-", 1)[1])
+        return ACDVocab(load_tokenizer(tokenizer_source if tokenizer_source is not None else n))
+    raise ValueError(f"unknown variant {variant!r}")
+
+
+def numpy_commands(t: torch.Tensor) -> np.ndarray:
+    return t.detach().cpu().numpy().astype(np.float64)

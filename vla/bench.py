@@ -1,0 +1,89 @@
+"""Planner latency benchmark: every variant, same backbone, same machine, one run.
+
+    python -m vla.bench [--queries 50] [--threads 2] [--untrained] [--json]
+
+Per variant: `params`, `tokens_per_query`, `commands_per_query`, `latency_ms` (median
+wall-clock of `Planner.act_raw` over `--queries` queries after warm-up, batch 1) with
+`prefill_ms` and `per_token_ms`, `queries_per_s`, `commands_per_s`, `speedup_vs_quart`
+(commands/s over quart's) and the checkpoint's validation decoded-command MAE.
+`--untrained` times freshly initialised models of the shipped configs (latency does not
+depend on the weights) when no trained planners exist yet.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+import torch
+
+from locomotion.config import load_config
+from vla.model import VARIANTS
+from vla.planner import Planner, build, load_planner, shipped_path
+
+
+def make(variant: str, untrained: bool) -> Planner:
+    if not untrained or shipped_path(variant).exists():
+        return load_planner(variant)
+    from vla.train import VLARunConfig
+
+    cfg = load_config(VLARunConfig, f"configs/vla_{variant}.yaml")
+    model, vocab = build(cfg.model)
+    p = Planner(model, vocab)
+    p.info = {"untrained": True}
+    return p
+
+
+def bench_variant(planner: Planner, queries: int, rng: np.random.Generator) -> dict:
+    size = planner.model.cfg.image_size
+    image = rng.integers(0, 255, (size, size, 3), dtype=np.uint8)
+    proprio = rng.normal(size=23).astype(np.float32)
+    instruction = "go to the red ball with a trotting gait"
+    for _ in range(5):
+        planner.act_raw(image, instruction, proprio)
+    lat, pre, dec = [], [], []
+    for _ in range(queries):
+        cmds_out, info = planner.act_raw(image, instruction, proprio)
+        lat.append(info["wall_time_s"])
+        pre.append(info["prefill_s"])
+        dec.append(info["decode_s"] / max(1, info["tokens"] - 1))
+    n_cmd = cmds_out.shape[0]
+    latency = float(np.median(lat))
+    val = planner.info.get("val", {})
+    return {
+        "params": sum(p.numel() for p in planner.model.parameters()),
+        "tokens_per_query": planner.vocab.tokens_per_query,
+        "commands_per_query": n_cmd,
+        "latency_ms": latency * 1e3,
+        "prefill_ms": float(np.median(pre)) * 1e3,
+        "per_token_ms": float(np.median(dec)) * 1e3,
+        "queries_per_s": 1.0 / latency,
+        "commands_per_s": n_cmd / latency,
+        "val_command_mae": val.get("command_mae"),
+        "trained": not planner.info.get("untrained", False),
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--queries", type=int, default=50)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--untrained", action="store_true")
+    parser.add_argument("--variants", default=",".join(VARIANTS))
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    rng = np.random.default_rng(0)
+    out = {}
+    for v in args.variants.split(","):
+        out[v] = bench_variant(make(v, args.untrained), args.queries, rng)
+    if "quart" in out:
+        for v in out:
+            out[v]["speedup_vs_quart"] = out[v]["commands_per_s"] / out["quart"]["commands_per_s"]
+    out["threads"] = args.threads
+    print(json.dumps(out) if args.json else json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()

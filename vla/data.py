@@ -1,0 +1,81 @@
+"""Planner training data: (image, instruction embedding, proprio, target token ids).
+
+Built on `tasks.dataset.ChunkDataset` with the variant's chunk length; targets are
+tokenised once up front (the ACD tokenizer is frozen), instruction embeddings once per
+unique string, and images stay as views into the loaded episodes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from tasks.dataset import ChunkDataset
+
+
+class PlannerData:
+    def __init__(
+        self,
+        root: str,
+        vocab,
+        text_encoder,
+        episodes: list[str] | None = None,
+        tasks: list[str] | None = None,
+        splits: list[str] | None = ("seen",),
+    ) -> None:
+        self.ds = ChunkDataset(
+            root,
+            chunk_len=vocab.commands_per_query,
+            tasks=tasks,
+            splits=list(splits) if splits else None,
+            episodes=episodes,
+        )
+        n = len(self.ds)
+        if n == 0:
+            raise ValueError(f"no samples in {root} for these episodes")
+        chunks = np.stack([self.ds.chunk(int(e), int(s)) for e, _, s in self.ds.index])
+        self.chunks = torch.tensor(chunks, dtype=torch.float32)
+        self.targets = torch.cat([vocab.encode(self.chunks[i : i + 4096]) for i in range(0, n, 4096)])
+        texts = [ep.meta["instruction"] for ep in self.ds.episodes]
+        unique = sorted(set(texts))
+        table = text_encoder.encode(unique)
+        lookup = {t: i for i, t in enumerate(unique)}
+        self.text_table = table
+        self.text_index = torch.tensor([lookup[texts[int(e)]] for e in self.ds.index[:, 0]])
+        self.proprio = torch.tensor(np.stack([self.ds.episodes[int(e)].proprio[int(s)] for e, _, s in self.ds.index]))
+
+    def __len__(self) -> int:
+        return len(self.targets)
+
+    def images(self, idx: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(
+            np.stack([self.ds.episodes[int(self.ds.index[i, 0])].images[int(self.ds.index[i, 1])] for i in idx])
+        )
+
+    def batch(
+        self, idx: np.ndarray, device: torch.device, augment: bool = False, gen: torch.Generator | None = None
+    ) -> dict[str, torch.Tensor]:
+        images = self.images(idx)
+        if augment:
+            images = augment_images(images, gen)
+        i = torch.as_tensor(idx)
+        return {
+            "images": images.to(device),
+            "text": self.text_table[self.text_index[i]].to(device),
+            "proprio": self.proprio[i].to(device),
+            "targets": self.targets[i].to(device),
+            "chunks": self.chunks[i],
+        }
+
+
+def augment_images(images: torch.Tensor, gen: torch.Generator | None = None, shift: int = 4) -> torch.Tensor:
+    """Random translation (pad + crop) and brightness/contrast jitter, uint8 in and out."""
+    b, h, w, _ = images.shape
+    padded = torch.nn.functional.pad(images.permute(0, 3, 1, 2).float(), (shift,) * 4, mode="replicate")
+    dx = torch.randint(0, 2 * shift + 1, (b,), generator=gen)
+    dy = torch.randint(0, 2 * shift + 1, (b,), generator=gen)
+    out = torch.stack([padded[k, :, dy[k] : dy[k] + h, dx[k] : dx[k] + w] for k in range(b)])
+    gain = 1.0 + 0.2 * (torch.rand(b, 1, 1, 1, generator=gen) - 0.5)
+    bias = 20.0 * (torch.rand(b, 1, 1, 1, generator=gen) - 0.5)
+    out = (out - 128.0) * gain + 128.0 + bias
+    return out.clamp(0, 255).to(torch.uint8).permute(0, 2, 3, 1).contiguous()

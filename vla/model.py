@@ -1,0 +1,145 @@
+"""The VLA planner: image + instruction (+ proprioception) -> action tokens, autoregressively.
+
+Backbone: a small decoder-only Llama built from a `transformers` config (no download),
+with its KV cache, so a pretrained LLM/VLM can take its place on a bigger machine. The
+prefix is [instruction token, proprio token, image tokens], then BOS and the answer's
+action tokens. Vision: a conv encoder trained with the model (no vision weights exist
+offline). Language: a frozen sentence embedding (`vla.text`) projected to one token.
+Both vocabularies (`vla.actions`) run on the very same backbone and prefix.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+from transformers import DynamicCache, LlamaConfig, LlamaModel
+
+VARIANTS = ("quart", "quart-online-1", "quart-online-5", "quart-online-10")
+
+
+@dataclass
+class VLAConfig:
+    variant: str = "quart-online-10"
+    hidden: int = 256
+    layers: int = 4
+    heads: int = 4
+    mlp: int = 768
+    image_size: int = 64
+    image_tokens_side: int = 4  # image becomes side x side tokens
+    text_encoder: str = "minilm"
+    text_dim: int = 384
+    proprio_dim: int = 23
+    dropout: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.variant not in VARIANTS:
+            raise ValueError(f"unknown variant {self.variant!r}; choose from {VARIANTS}")
+        if self.hidden % self.heads:
+            raise ValueError("hidden must be divisible by heads")
+        if self.image_size % self.image_tokens_side:
+            raise ValueError("image_size must be divisible by image_tokens_side")
+
+    @property
+    def prefix_len(self) -> int:
+        return 2 + self.image_tokens_side**2
+
+
+class ImageEncoder(nn.Module):
+    """uint8 [B, H, W, 3] -> [B, side*side, hidden] tokens."""
+
+    def __init__(self, hidden: int, side: int) -> None:
+        super().__init__()
+        self.net = nn.Sequential(
+            nn.Conv2d(3, 32, 5, stride=2, padding=2),
+            nn.GELU(),
+            nn.Conv2d(32, 64, 3, stride=2, padding=1),
+            nn.GELU(),
+            nn.Conv2d(64, 128, 3, stride=2, padding=1),
+            nn.GELU(),
+            nn.AdaptiveAvgPool2d(side),
+            nn.Conv2d(128, hidden, 1),
+        )
+        self.pos = nn.Parameter(torch.zeros(side * side, hidden))
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        x = images.permute(0, 3, 1, 2).float() / 127.5 - 1.0
+        return self.net(x).flatten(2).transpose(1, 2) + self.pos
+
+
+class VLAModel(nn.Module):
+    def __init__(self, cfg: VLAConfig, vocab_size: int, tokens_per_query: int) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.vocab_size = vocab_size
+        self.tokens_per_query = tokens_per_query
+        self.bos_id = vocab_size
+        h = cfg.hidden
+        self.image = ImageEncoder(h, cfg.image_tokens_side)
+        self.text_proj = nn.Sequential(nn.Linear(cfg.text_dim, h), nn.GELU(), nn.Linear(h, h))
+        self.proprio_proj = nn.Sequential(nn.Linear(cfg.proprio_dim, h), nn.GELU(), nn.Linear(h, h))
+        self.action_embed = nn.Embedding(vocab_size + 1, h)
+        self.answer_pos = nn.Embedding(tokens_per_query + 1, h)
+        llama = LlamaConfig(
+            vocab_size=1,
+            hidden_size=h,
+            intermediate_size=cfg.mlp,
+            num_hidden_layers=cfg.layers,
+            num_attention_heads=cfg.heads,
+            num_key_value_heads=cfg.heads,
+            max_position_embeddings=cfg.prefix_len + tokens_per_query + 8,
+            attention_dropout=cfg.dropout,
+            bos_token_id=None,
+            eos_token_id=None,
+            pad_token_id=None,
+        )
+        llama._attn_implementation = "sdpa"
+        self.backbone = LlamaModel(llama)
+        self.backbone.embed_tokens = None  # we always pass inputs_embeds
+        self.head = nn.Linear(h, vocab_size)
+
+    def prefix(self, images: torch.Tensor, text_emb: torch.Tensor, proprio: torch.Tensor) -> torch.Tensor:
+        return torch.cat(
+            [self.text_proj(text_emb)[:, None], self.proprio_proj(proprio)[:, None], self.image(images)], dim=1
+        )
+
+    def embed_answer(self, ids: torch.Tensor, start: int) -> torch.Tensor:
+        pos = torch.arange(start, start + ids.shape[1], device=ids.device)
+        return self.action_embed(ids) + self.answer_pos(pos)[None]
+
+    def forward(self, images, text_emb, proprio, targets: torch.Tensor) -> torch.Tensor:
+        """Teacher forcing: logits [B, T, V] predicting `targets` [B, T]."""
+        b = targets.shape[0]
+        bos = torch.full((b, 1), self.bos_id, dtype=torch.long, device=targets.device)
+        answer_in = torch.cat([bos, targets[:, :-1]], dim=1)
+        x = torch.cat([self.prefix(images, text_emb, proprio), self.embed_answer(answer_in, 0)], dim=1)
+        hidden = self.backbone(inputs_embeds=x, use_cache=False).last_hidden_state
+        return self.head(hidden[:, -targets.shape[1] :])
+
+    @torch.no_grad()
+    def generate(
+        self, images, text_emb, proprio, allowed: list[tuple[int, int]], timings: dict | None = None
+    ) -> torch.Tensor:
+        """Greedy constrained decoding with the KV cache: position p only picks ids in allowed[p]."""
+        import time
+
+        b = images.shape[0]
+        dev = images.device
+        t0 = time.perf_counter()
+        cache = DynamicCache()
+        bos = torch.full((b, 1), self.bos_id, dtype=torch.long, device=dev)
+        x = torch.cat([self.prefix(images, text_emb, proprio), self.embed_answer(bos, 0)], dim=1)
+        hidden = self.backbone(inputs_embeds=x, cache=cache, use_cache=True).last_hidden_state[:, -1]
+        t1 = time.perf_counter()
+        out = torch.empty((b, len(allowed)), dtype=torch.long, device=dev)
+        for p, (lo, hi) in enumerate(allowed):
+            logits = self.head(hidden)[:, lo:hi]
+            out[:, p] = logits.argmax(-1) + lo
+            if p + 1 < len(allowed):
+                e = self.embed_answer(out[:, p : p + 1], p + 1)
+                hidden = self.backbone(inputs_embeds=e, cache=cache, use_cache=True).last_hidden_state[:, -1]
+        if timings is not None:
+            timings["prefill_s"] = t1 - t0
+            timings["decode_s"] = time.perf_counter() - t1
+        return out

@@ -1,0 +1,133 @@
+"""`Planner`: a trained VLA checkpoint behind the closed loop's planner interface.
+
+planner = load_planner("quart-online-10")
+commands, info = planner.act_raw(image, instruction, proprio)   # [N, 12] physical units
+info["tokens"], info["wall_time_s"], info["prefill_s"], info["decode_s"]
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from locomotion.config import ConfigError, from_dict
+from vla.actions import make_vocab
+from vla.model import VARIANTS, VLAConfig, VLAModel
+from vla.text import make_text_encoder
+
+VLA_FORMAT = "quart-vla-v1"
+ASSETS = Path(__file__).parent / "assets"
+
+
+class PlannerError(RuntimeError):
+    """A planner checkpoint is missing, corrupt, or for another variant."""
+
+
+def shipped_path(variant: str) -> Path:
+    return ASSETS / f"{variant}.pt"
+
+
+def build(cfg: VLAConfig, tokenizer_source=None):
+    vocab = make_vocab(cfg.variant, tokenizer_source)
+    return VLAModel(cfg, vocab.vocab_size, vocab.tokens_per_query), vocab
+
+
+def save_planner(path: Path, model: VLAModel, info: dict | None = None, half: bool = True) -> None:
+    state = {
+        k: (v.half() if half and v.is_floating_point() else v).cpu().clone() for k, v in model.state_dict().items()
+    }
+    blob = {
+        "format": VLA_FORMAT,
+        "config": asdict(model.cfg),
+        "state_dict": state,
+        "vocab_size": model.vocab_size,
+        "tokens_per_query": model.tokens_per_query,
+        "info": info or {},
+    }
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    torch.save(blob, tmp)
+    tmp.replace(path)
+
+
+class Planner:
+    """Greedy constrained decoding; `act` implements `tasks.loop.Planner`."""
+
+    def __init__(self, model: VLAModel, vocab, device: str = "cpu", text_encoder=None) -> None:
+        self.model = model.to(device).eval()
+        self.vocab = vocab
+        self.device = torch.device(device)
+        self.name = model.cfg.variant
+        self.text = text_encoder or make_text_encoder(model.cfg.text_encoder, device)
+        self.allowed = [vocab.allowed_range(p) for p in range(vocab.tokens_per_query)]
+
+    def reset(self, task=None) -> None:
+        pass
+
+    @torch.no_grad()
+    def act_raw(self, image: np.ndarray, instruction: str, proprio: np.ndarray) -> tuple[np.ndarray, dict]:
+        t0 = time.perf_counter()
+        img = torch.as_tensor(np.asarray(image), device=self.device)[None]
+        if img.shape[1:] != (self.model.cfg.image_size, self.model.cfg.image_size, 3):
+            raise ValueError(
+                f"image must be {self.model.cfg.image_size}x{self.model.cfg.image_size}x3, got {tuple(img.shape[1:])}"
+            )
+        text = self.text.encode([instruction]).to(self.device)
+        prop = torch.as_tensor(np.asarray(proprio, dtype=np.float32), device=self.device)[None]
+        timings: dict[str, float] = {}
+        ids = self.model.generate(img, text, prop, self.allowed, timings)
+        commands = self.vocab.decode(ids.cpu())[0].numpy().astype(np.float64)
+        info = {
+            "tokens": int(ids.shape[1]),
+            "wall_time_s": time.perf_counter() - t0,
+            **timings,
+            "token_ids": ids[0].tolist(),
+        }
+        return commands, info
+
+    def act(self, obs: dict[str, Any], task=None) -> tuple[np.ndarray, dict]:
+        return self.act_raw(obs["image"], obs["instruction"], obs["proprio"])
+
+
+def load_planner(
+    variant_or_path: str | Path, device: str = "cpu", expect_variant: str | None = None, text_encoder=None
+) -> Planner:
+    """Load a shipped planner by variant name, or a checkpoint file by path."""
+    if isinstance(variant_or_path, str) and variant_or_path in VARIANTS:
+        path, expect_variant = shipped_path(variant_or_path), variant_or_path
+    else:
+        path = Path(variant_or_path)
+    if not path.is_file():
+        raise PlannerError(f"planner checkpoint not found: {path} (train it: python -m vla.train)")
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001
+        raise PlannerError(f"planner checkpoint {path} is corrupt or not a torch file: {exc}") from exc
+    if not isinstance(blob, dict) or blob.get("format") != VLA_FORMAT:
+        raise PlannerError(f"{path} is not a VLA planner checkpoint (expected format {VLA_FORMAT!r})")
+    try:
+        cfg = from_dict(VLAConfig, blob["config"], where=str(path))
+    except ConfigError as exc:
+        raise PlannerError(str(exc)) from exc
+    if expect_variant is not None and cfg.variant != expect_variant:
+        raise PlannerError(f"{path} holds a {cfg.variant!r} planner, not {expect_variant!r}")
+    model, vocab = build(cfg)
+    if model.vocab_size != blob["vocab_size"] or model.tokens_per_query != blob["tokens_per_query"]:
+        raise PlannerError(
+            f"{path}: its action vocabulary ({blob['vocab_size']} ids, {blob['tokens_per_query']} "
+            f"per query) does not match the current tokenizer ({model.vocab_size}, "
+            f"{model.tokens_per_query})"
+        )
+    try:
+        model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in blob["state_dict"].items()})
+    except RuntimeError as exc:
+        raise PlannerError(f"{path}: weights do not match the model: {exc}") from exc
+    planner = Planner(model, vocab, device, text_encoder)
+    planner.info = blob.get("info", {})
+    return planner

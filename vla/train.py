@@ -1,0 +1,214 @@
+"""Train a planner variant: cross-entropy on action tokens with teacher forcing.
+
+    python -m vla.train --config configs/vla_quart-online-10.yaml [key=value ...] [--resume]
+    torchrun --nproc_per_node 2 -m vla.train --config ...        # DDP (gloo on CPU, NCCL on GPU)
+
+Data: the successful `seen` episodes of `train.data`, split 85/15 by episode (the same
+seeded split for every variant). AdamW with warm-up + cosine decay, image augmentation.
+TensorBoard: loss, token accuracy, validation decoded-command MAE (normalised units).
+Checkpoints (atomic) every `eval_every` steps, `--resume`; the best validation MAE is
+exported to `train.export`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch.utils.tensorboard import SummaryWriter
+from tqdm import tqdm
+
+from acd.data import split_episodes
+from locomotion import commands as cmds
+from locomotion.config import load_config
+from tasks.dataset import load_manifest
+from vla.data import PlannerData
+from vla.model import VLAConfig
+from vla.planner import build, save_planner
+from vla.text import make_text_encoder
+
+
+@dataclass
+class VLATrainCfg:
+    data: str = "data/quard"
+    steps: int = 3000
+    batch_size: int = 64
+    lr: float = 5e-4
+    weight_decay: float = 0.01
+    warmup_steps: int = 100
+    val_fraction: float = 0.15
+    eval_every: int = 250
+    augment: bool = True
+    seed: int = 0
+    max_minutes: float = 45.0
+    log_root: str = "runs"
+    experiment: str = "vla_quart-online-10"
+    export: str = ""
+    device: str = "cpu"
+    torch_threads: int = 2
+
+
+@dataclass
+class VLARunConfig:
+    model: VLAConfig = field(default_factory=VLAConfig)
+    train: VLATrainCfg = field(default_factory=VLATrainCfg)
+
+
+def episode_split(root: str, val_fraction: float, seed: int) -> tuple[list[str], list[str]]:
+    entries = [e for e in load_manifest(Path(root)) if e.get("success") and e["split"] == "seen"]
+    paths = [e["path"] for e in entries]
+    tr, va = split_episodes(len(paths), val_fraction, seed)
+    return [paths[i] for i in tr], [paths[i] for i in va]
+
+
+@torch.no_grad()
+def evaluate(model, data: PlannerData, vocab, device, max_samples: int = 1024) -> dict[str, float]:
+    model.eval()
+    idx = np.arange(min(len(data), max_samples))
+    losses, correct, total, maes = [], 0, 0, []
+    allowed = [vocab.allowed_range(p) for p in range(vocab.tokens_per_query)]
+    for s in range(0, len(idx), 128):
+        b = data.batch(idx[s : s + 128], device)
+        logits = model(b["images"], b["text"], b["proprio"], b["targets"])
+        losses.append(torch.nn.functional.cross_entropy(logits.flatten(0, 1), b["targets"].flatten()).item())
+        correct += int((logits.argmax(-1) == b["targets"]).sum())
+        total += b["targets"].numel()
+        ids = model.generate(b["images"], b["text"], b["proprio"], allowed)
+        decoded = vocab.decode(ids.cpu())
+        maes.append(np.abs(cmds.normalize(decoded.numpy()) - cmds.normalize(b["chunks"].numpy())).mean())
+    model.train()
+    return {
+        "loss": float(np.mean(losses)),
+        "token_accuracy": correct / max(total, 1),
+        "command_mae": float(np.mean(maes)),
+    }
+
+
+def lr_at(step: int, cfg: VLATrainCfg) -> float:
+    if step < cfg.warmup_steps:
+        return cfg.lr * (step + 1) / cfg.warmup_steps
+    progress = (step - cfg.warmup_steps) / max(1, cfg.steps - cfg.warmup_steps)
+    return cfg.lr * 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
+
+
+def train(cfg: VLARunConfig, resume: bool = False) -> Path:
+    tc = cfg.train
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank = int(os.environ.get("RANK", "0"))
+    if world > 1 and not dist.is_initialized():
+        dist.init_process_group(backend="nccl" if tc.device.startswith("cuda") else "gloo")
+    device = torch.device(f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}" if tc.device == "cuda" else tc.device)
+    torch.manual_seed(tc.seed)
+    torch.set_num_threads(max(1, tc.torch_threads // world))
+    run = Path(tc.log_root) / tc.experiment
+    run.mkdir(parents=True, exist_ok=True)
+    text = make_text_encoder(cfg.model.text_encoder)
+    model, vocab = build(cfg.model)
+    train_eps, val_eps = episode_split(tc.data, tc.val_fraction, tc.seed)
+    train_data = PlannerData(tc.data, vocab, text, episodes=train_eps)
+    val_data = PlannerData(tc.data, vocab, text, episodes=val_eps) if val_eps else train_data
+    model.to(device)
+    params = sum(p.numel() for p in model.parameters())
+    if rank == 0:
+        print(
+            f"{cfg.model.variant}: {params / 1e6:.2f}M parameters, {len(train_data)} train / "
+            f"{len(val_data)} val samples, {world} process(es)"
+        )
+    opt = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
+    step, best, elapsed0 = 0, math.inf, 0.0
+    ckpt = run / "checkpoint.pt"
+    if resume:
+        if not ckpt.exists():
+            raise FileNotFoundError(f"--resume: no checkpoint at {ckpt}")
+        blob = torch.load(ckpt, map_location=device, weights_only=True)
+        model.load_state_dict(blob["model"])
+        opt.load_state_dict(blob["optimizer"])
+        step, best, elapsed0 = blob["step"], blob["best"], blob["elapsed"]
+    net = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
+    writer = SummaryWriter(str(run)) if rank == 0 else None
+    gen = torch.Generator().manual_seed(tc.seed * 1000 + rank + step)
+    rng = np.random.default_rng(tc.seed * 1000 + rank + step)
+    t0 = time.time()
+    bar = tqdm(total=tc.steps, initial=step, desc=cfg.model.variant, disable=rank != 0)
+    while step < tc.steps:
+        if elapsed0 + time.time() - t0 > tc.max_minutes * 60:
+            if rank == 0:
+                print("time budget reached")
+            break
+        for g in opt.param_groups:
+            g["lr"] = lr_at(step, tc)
+        idx = rng.integers(0, len(train_data), tc.batch_size)
+        b = train_data.batch(idx, device, augment=tc.augment, gen=gen)
+        logits = net(b["images"], b["text"], b["proprio"], b["targets"])
+        loss = torch.nn.functional.cross_entropy(logits.flatten(0, 1), b["targets"].flatten())
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+        opt.step()
+        step += 1
+        bar.update(1)
+        if writer is not None and step % 10 == 0:
+            acc = float((logits.argmax(-1) == b["targets"]).float().mean())
+            writer.add_scalar("train/loss", loss.item(), step)
+            writer.add_scalar("train/token_accuracy", acc, step)
+            writer.add_scalar("train/lr", opt.param_groups[0]["lr"], step)
+            bar.set_postfix(loss=f"{loss.item():.3f}", acc=f"{acc:.2f}")
+        if step % tc.eval_every == 0 or step == tc.steps:
+            if rank == 0:
+                metrics = evaluate(model, val_data, vocab, device)
+                for k, v in metrics.items():
+                    writer.add_scalar(f"val/{k}", v, step)
+                writer.flush()
+                info = {
+                    "step": step,
+                    "val": metrics,
+                    "params": params,
+                    "train_samples": len(train_data),
+                    "wall_minutes": (elapsed0 + time.time() - t0) / 60,
+                    "world_size": world,
+                }
+                if metrics["command_mae"] < best:
+                    best = metrics["command_mae"]
+                    save_planner(run / "planner.pt", model, info)
+                blob = {
+                    "model": model.state_dict(),
+                    "optimizer": opt.state_dict(),
+                    "step": step,
+                    "best": best,
+                    "elapsed": elapsed0 + time.time() - t0,
+                }
+                torch.save(blob, run / "checkpoint.pt.tmp")
+                (run / "checkpoint.pt.tmp").replace(ckpt)
+            if world > 1:
+                dist.barrier()
+    bar.close()
+    if rank == 0:
+        if writer is not None:
+            writer.close()
+        if tc.export and (run / "planner.pt").exists():
+            Path(tc.export).parent.mkdir(parents=True, exist_ok=True)
+            Path(tc.export).write_bytes((run / "planner.pt").read_bytes())
+            print(f"exported {tc.export}")
+    if world > 1:
+        dist.destroy_process_group()
+    return run
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--config", default="configs/vla_quart-online-10.yaml")
+    parser.add_argument("--resume", action="store_true")
+    parser.add_argument("overrides", nargs="*")
+    args = parser.parse_args(argv)
+    train(load_config(VLARunConfig, args.config, args.overrides), resume=args.resume)
+
+
+if __name__ == "__main__":
+    main()
