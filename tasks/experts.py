@@ -16,6 +16,8 @@ from tasks.base import Task
 
 CRUISE_SPEED = 0.7
 ROBOT_RADIUS = 0.35
+ROBOT_HALF_LENGTH = 0.3
+ROBOT_HALF_WIDTH = 0.2
 
 
 def wrap(angle: float) -> float:
@@ -145,7 +147,7 @@ class CrawlExpert(Expert):
 
 
 class UnloadExpert(Expert):
-    land_offset = 0.12  # the ball lands this far ahead of the carrier's front edge
+    land_offset = 0.285  # the ball lands this far ahead of the carrier's front edge (measured)
 
     def plan(self, task, priv):
         xy, yaw = self.pose(priv)
@@ -153,19 +155,19 @@ class UnloadExpert(Expert):
         reach = priv["carrier_front"] + self.land_offset
         approach = tray - np.array([reach + 0.8, 0.0])
         dump_at = tray - np.array([reach, 0.0])
-        if self.phase == "go" and np.linalg.norm(xy - approach) < 0.2:
+        if self.phase == "go" and (np.linalg.norm(xy - approach) < 0.25 or xy[0] > approach[0]):
             self.phase = "align"
         if self.phase == "go":
             target = detour(xy, approach, priv["obstacles"], clearance=0.3 + ROBOT_RADIUS)
-            vx, vy, wz = drive_to(xy, yaw, target, speed=0.5)
+            vx, vy, wz = drive_to(xy, yaw, target, speed=0.6)
             return vx, vy, wz, {}
         if self.phase == "align":
             err = dump_at - xy
-            if np.linalg.norm(err) < 0.04 and abs(wrap(yaw)) < 0.05:
+            c, s = np.cos(yaw), np.sin(yaw)
+            ex, ey = c * err[0] + s * err[1], -s * err[0] + c * err[1]
+            if abs(ex) < 0.03 and abs(ey) < 0.05 and abs(wrap(yaw)) < 0.08:
                 self.phase = "dump"
             else:
-                c, s = np.cos(yaw), np.sin(yaw)
-                ex, ey = c * err[0] + s * err[1], -s * err[0] + c * err[1]
                 return (
                     float(np.clip(1.2 * ex, -0.25, 0.3)),
                     float(np.clip(1.5 * ey, -0.25, 0.25)),
@@ -179,7 +181,7 @@ class GoAvoidExpert(Expert):
     """Static obstacle: detour. Moving obstacle: wait at a stand-off until the crossing is clear."""
 
     standoff = 1.0
-    safety = 0.45  # extra clearance to the obstacle's extent when crossing
+    safety = 0.25  # extra lateral clearance to the obstacle's extent when crossing
 
     def plan(self, task, priv):
         xy, yaw = self.pose(priv)
@@ -198,16 +200,17 @@ class GoAvoidExpert(Expert):
         return CRUISE_SPEED, vy, wz, {}
 
     def crossing_clear(self, task, priv, xy, cross_x, line_y) -> bool:
-        """Will the obstacle stay out of the crossing zone while the robot goes through it?"""
+        """Will the obstacle stay clear of the robot's path while the robot's body overlaps its lane?"""
         obstacle = priv["moving"][0]
-        t_pass = (cross_x + 0.6 - xy[0]) / CRUISE_SPEED + 0.5
-        half_y = obstacle["half_extent"][1] + ROBOT_RADIUS + self.safety
-        for dt in np.linspace(0.0, t_pass, 20):
+        hx, hy = obstacle["half_extent"]
+        t_in = max(0.0, (cross_x - hx - ROBOT_HALF_LENGTH - xy[0]) / CRUISE_SPEED)
+        t_out = (cross_x + hx + ROBOT_HALF_LENGTH - xy[0]) / CRUISE_SPEED + 0.4
+        for dt in np.linspace(t_in, t_out, 25):
             if task.layout["kind"] == "sliding_bar":
                 p = task._bar_pos(task.world.time + dt)[:2]
             else:
                 p = obstacle["pos"] + obstacle["vel"] * dt
-            if abs(p[1] - line_y) < half_y and abs(p[0] - cross_x) < 0.8:
+            if abs(p[1] - line_y) < hy + ROBOT_HALF_WIDTH + self.safety:
                 return False
         return True
 

@@ -40,7 +40,7 @@ class GoAvoid(Task):
             lay["obstacle_pos"] = (cross_x, line_y + side * speed * t_cross)
             lay["ball_vel"] = (0.0, -side * speed)
         else:
-            lay["bar_amplitude"] = 1.4
+            lay["bar_amplitude"] = 2.0
             lay["bar_period"] = float(rng.uniform(5.0, 7.0))
             lay["bar_phase"] = float(rng.uniform(0, 2 * np.pi))
             lay["obstacle_pos"] = (cross_x, line_y)

@@ -39,8 +39,11 @@ def add_shape(
     body.add_geom(name=name, type=gtype, size=gsize, rgba=rgba, mass=1.0, **OBJ)
 
 
-def add_box(body: mujoco.MjsBody, name: str, center, half_size, rgba, euler=None) -> None:
-    kwargs = dict(name=name, type=GEOM.mjGEOM_BOX, pos=list(center), size=list(half_size), rgba=list(rgba), **OBJ)
+def add_box(body: mujoco.MjsBody, name: str, center, half_size, rgba, euler=None, **collision) -> None:
+    """A box geom on `body` (world collision group unless `collision` overrides it)."""
+    kwargs = dict(
+        name=name, type=GEOM.mjGEOM_BOX, pos=list(center), size=list(half_size), rgba=list(rgba), **{**OBJ, **collision}
+    )
     if euler is not None:
         q = np.zeros(4)
         mujoco.mju_euler2Quat(q, np.asarray(euler, dtype=np.float64), "xyz")

@@ -1,7 +1,8 @@
 """unload: carry a ball on the back to the named tray and tip it in by pitching nose down.
 
-The robot wears a carrier (a plate with low walls, open at the front, extending past the
-head) as part of this task's scene. Success: the ball rests within 0.10 m of the tray
+The robot wears a carrier (a plate with side and back walls, open at the front, extending
+past the head, tilted 8 degrees front-up so the ball rests at the back while walking) as
+part of this task's scene. Success: the ball rests within 0.10 m of the tray
 centre. The ball on the floor elsewhere fails ("ball_dropped").
 """
 
@@ -16,10 +17,13 @@ from tasks.scene import GEOM, OBJ, add_box
 from tasks.vocab import COLORS, colors_for
 
 BALL_RADIUS = 0.03
-CARRIER_Z = 0.085  # plate centre above the trunk origin
+CARRIER_Z = 0.11  # plate centre above the trunk origin (clear of the trunk's fall-detection volume)
 CARRIER_FRONT = 0.33  # plate front edge, ahead of the trunk origin
-TRAY_INNER_HALF = 0.11
+CARRIER_TILT = 0.14  # rad, front up: pitching 0.4 rad nose-down makes an open 15-degree slope
+TRAY_RADIUS = 0.11  # inner radius of the round tray: a ball resting inside is within 0.08 m of the centre
+RIM_HEIGHT = 0.07
 SUCCESS_RADIUS = 0.10
+RESTING_SPEED = 0.08  # m/s: below this the ball counts as resting
 
 
 class Unload(Task):
@@ -46,56 +50,56 @@ class Unload(Task):
         half_len = (CARRIER_FRONT - back) / 2
         cx = back + half_len
         grey = [0.6, 0.6, 0.65, 1]
-        trunk.add_geom(
-            name="carrier_plate",
-            type=GEOM.mjGEOM_BOX,
-            pos=[cx, 0, CARRIER_Z],
-            size=[half_len, 0.06, 0.004],
-            rgba=grey,
-            **robot,
-        )
-        trunk.add_geom(
-            name="carrier_back",
-            type=GEOM.mjGEOM_BOX,
-            pos=[back, 0, CARRIER_Z + 0.02],
-            size=[0.004, 0.06, 0.02],
-            rgba=grey,
-            **robot,
-        )
+        tilt = (0.0, -CARRIER_TILT, 0.0)  # front edge up: the ball rests against the back wall
+        add_box(trunk, "carrier_plate", (cx, 0, CARRIER_Z), (half_len, 0.06, 0.004), grey, euler=tilt, **robot)
+        add_box(trunk, "carrier_back", (back, 0, CARRIER_Z + 0.02), (0.004, 0.06, 0.03), grey, **robot)
         for side in (-1, 1):
-            trunk.add_geom(
-                name=f"carrier_side{side + 1}",
-                type=GEOM.mjGEOM_BOX,
-                pos=[cx, side * 0.062, CARRIER_Z + 0.02],
-                size=[half_len, 0.004, 0.02],
-                rgba=grey,
+            add_box(
+                trunk,
+                f"carrier_side{side + 1}",
+                (cx, side * 0.062, CARRIER_Z + 0.02),
+                (half_len, 0.004, 0.02),
+                grey,
+                euler=tilt,
                 **robot,
             )
-        trunk.add_geom(
-            name="carrier_lip",
-            type=GEOM.mjGEOM_BOX,
-            pos=[CARRIER_FRONT, 0, CARRIER_Z + 0.008],
-            size=[0.004, 0.06, 0.008],
-            rgba=grey,
-            **robot,
-        )
-        z0 = LC.NOMINAL_HEIGHT + 0.02 + CARRIER_Z + 0.004 + BALL_RADIUS + 0.002
-        ball = spec.worldbody.add_body(name="ball", pos=[-0.04, 0, z0])
+        back_surface = CARRIER_Z + 0.004 + (back + 0.04 - cx) * np.tan(CARRIER_TILT)
+        z0 = LC.NOMINAL_HEIGHT + 0.02 + back_surface + BALL_RADIUS + 0.003
+        ball = spec.worldbody.add_body(name="ball", pos=[back + 0.04, 0, z0])
         ball.add_freejoint(name="ball_free")
+        # condim 6: rolling friction, so the ball comes to rest in the tray instead of circling its rim
         ball.add_geom(
-            name="ball", type=GEOM.mjGEOM_SPHERE, size=[BALL_RADIUS, 0, 0], rgba=[0.95, 0.95, 0.95, 1], mass=0.05, **OBJ
+            name="ball",
+            type=GEOM.mjGEOM_SPHERE,
+            size=[BALL_RADIUS, 0, 0],
+            rgba=[0.95, 0.95, 0.95, 1],
+            mass=0.05,
+            **{**OBJ, "condim": 6},
+            friction=[1.0, 0.002, 0.002],
         )
         for t in self.layout["trays"]:
             rgba = COLORS[t["color"]]
             body = spec.worldbody.add_body(name=t["name"], pos=[t["pos"][0], t["pos"][1], 0])
-            add_box(
-                body, f"{t['name']}_floor", (0, 0, 0.005), (TRAY_INNER_HALF + 0.02, TRAY_INNER_HALF + 0.02, 0.005), rgba
+            body.add_geom(
+                name=f"{t['name']}_floor",
+                type=GEOM.mjGEOM_CYLINDER,
+                size=[TRAY_RADIUS + 0.02, 0.005, 0],
+                pos=[0, 0, 0.005],
+                rgba=rgba,
+                **OBJ,
             )
-            w = TRAY_INNER_HALF + 0.01
-            for k, (px, py, sx, sy) in enumerate(
-                [(w, 0, 0.01, w + 0.01), (-w, 0, 0.01, w + 0.01), (0, w, w + 0.01, 0.01), (0, -w, w + 0.01, 0.01)]
-            ):
-                add_box(body, f"{t['name']}_rim{k}", (px, py, 0.03), (sx, sy, 0.02), rgba)
+            n = 16
+            seg = 2 * np.pi * (TRAY_RADIUS + 0.01) / n
+            for k in range(n):  # a ring of short wall segments
+                a = 2 * np.pi * k / n
+                add_box(
+                    body,
+                    f"{t['name']}_rim{k}",
+                    ((TRAY_RADIUS + 0.01) * np.cos(a), (TRAY_RADIUS + 0.01) * np.sin(a), RIM_HEIGHT / 2),
+                    (0.01, seg / 2 + 0.004, RIM_HEIGHT / 2),
+                    rgba,
+                    euler=(0, 0, a),
+                )
 
     def _after_build(self):
         m = self.world.model
@@ -114,15 +118,14 @@ class Unload(Task):
         pos, vel = self.ball_state()
         if pos[2] < 0.06:  # ball down at tray-floor level
             if np.linalg.norm(pos[:2] - self.tray_xy()) < SUCCESS_RADIUS:
-                if np.linalg.norm(vel) < 0.05:
+                if np.linalg.norm(vel) < RESTING_SPEED:
                     return True, None
                 return False, None
             if all(
-                np.linalg.norm(pos[:2] - self.tray_xy(i)) > TRAY_INNER_HALF + 0.03
-                for i in range(len(self.layout["trays"]))
+                np.linalg.norm(pos[:2] - self.tray_xy(i)) > TRAY_RADIUS + 0.03 for i in range(len(self.layout["trays"]))
             ):
                 return False, "ball_dropped"
-            if np.linalg.norm(vel) < 0.05:
+            if np.linalg.norm(vel) < RESTING_SPEED:
                 return False, "wrong_tray" if np.linalg.norm(pos[:2] - self.tray_xy()) > 0.3 else None
         return False, None
 

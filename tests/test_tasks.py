@@ -130,3 +130,16 @@ def test_expert_solves_each_task(name, walker):
         task = make_task(name, "seen", seed=seed, walker=walker, render=False)
         solved += run_episode(task, ExpertPlanner(), seed).success
     assert solved >= 1, f"expert failed {name} on both seeds"
+
+
+def test_gymnasium_registration(walker):
+    import gymnasium as gym
+
+    from tasks.gym_envs import GYM_IDS
+
+    assert set(GYM_IDS) == set(TASKS)
+    env = gym.make(GYM_IDS["go_through"], split="unseen_visual", seed=2, walker=walker)
+    obs, info = env.reset(seed=2)
+    assert obs["image"].shape == (64, 64, 3) and "gate" in info["instruction"]
+    obs, reward, term, trunc, info = env.step(cmds.make_command("trot"))
+    assert obs["proprio"].shape == (23,) and reward == 0.0 and not term
