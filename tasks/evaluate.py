@@ -129,7 +129,14 @@ def _episode(job: dict[str, Any]) -> dict[str, Any]:
         "held_steps": res.held_steps,
         "wall_s": time.time() - t0,
         "instruction": res.instruction,
+        "mean_latency_s": mean_latency(res),
     }
+
+
+def mean_latency(res) -> float:
+    """Mean simulated time between issuing a query and its answer arriving."""
+    n = len(res.arrival_times)
+    return float(np.mean(np.array(res.arrival_times) - np.array(res.query_times[:n]))) if n else 0.0
 
 
 def video_frame(task, obs) -> np.ndarray:
@@ -184,6 +191,80 @@ def markdown_table(summary: dict[str, Any]) -> str:
     )
 
 
+def evaluate(
+    planner: str,
+    tasks: list[str],
+    splits: list[str],
+    episodes: int,
+    latency: str = "none",
+    latency_scale: float = 1.0,
+    hold: str = "last",
+    seed: int = 100000,
+    workers: int = 2,
+    image_size: int = 64,
+    walker: str | None = None,
+    video: int = 0,
+    instructions: Path | None = None,
+    out: Path = Path("results"),
+    progress: bool = True,
+    save: bool = True,
+) -> dict[str, Any]:
+    """Run the suite and return the summary (also saved as JSON + Markdown under `out`)."""
+    try:
+        make_latency(latency)  # validate before any simulation
+    except ValueError as exc:
+        raise SystemExit(str(exc)) from exc
+    build_planner(planner)  # a missing checkpoint fails here, not in a worker
+    jobs = []
+    video_dir = str(out / "videos" / f"{planner}_{latency}")
+    if instructions is not None:
+        for item in load_instructions(instructions):
+            for i in range(episodes):
+                jobs.append({**item, "seed": seed + i, "video": i < video, "video_dir": video_dir})
+    else:
+        for task in tasks:
+            for split in splits:
+                for i in range(episodes):
+                    jobs.append(
+                        {"task": task, "split": split, "seed": seed + i, "video": i < video, "video_dir": video_dir}
+                    )
+    results = list(
+        run_jobs(
+            _episode,
+            jobs,
+            workers,
+            _init,
+            (planner, latency, latency_scale, hold, walker, image_size),
+            desc=f"eval {planner}",
+            progress=progress,
+            postfix=lambda rs: f"success={sum(r['success'] for r in rs)}/{len(rs)}",
+        )
+    )
+    summary = summarize(results, planner, latency)
+    summary["latency_scale"] = latency_scale
+    summary["query_latency_s"] = float(np.mean([r["mean_latency_s"] for r in results])) if results else 0.0
+    if save:
+        out.mkdir(parents=True, exist_ok=True)
+        stem = f"{planner}_{latency}" + (f"_x{latency_scale:g}" if latency_scale != 1.0 else "")
+        (out / f"{stem}.json").write_text(json.dumps({**summary, "runs": results}, indent=1))
+        (out / f"{stem}.md").write_text(markdown_table(summary))
+        log_tensorboard(summary, out / "tb" / stem)
+    return summary
+
+
+def log_tensorboard(summary: dict[str, Any], logdir: Path) -> None:
+    from torch.utils.tensorboard import SummaryWriter
+
+    writer = SummaryWriter(str(logdir))
+    for task, per_split in summary["success"].items():
+        for split, value in per_split.items():
+            writer.add_scalar(f"success/{task}/{split}", value, 0)
+    for split, value in summary["average"].items():
+        writer.add_scalar(f"average/{split}", value, 0)
+    writer.add_scalar("command_rate_hz", summary["command_rate_hz"], 0)
+    writer.close()
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--planner", default="expert", help=f"one of {PLANNERS}")
@@ -207,48 +288,24 @@ def main(argv: list[str] | None = None) -> None:
 
     tasks = parse_list(args.tasks, list(TASKS), "task(s)")
     splits = parse_list(args.split, SPLITS, "split(s)")
-    make_latency(args.latency)  # validate before any simulation
-    build_planner(args.planner)  # a missing checkpoint fails here, not in a worker
-    jobs = []
-    video_dir = str(args.out / "videos" / f"{args.planner}_{args.latency}")
-    if args.instructions is not None:
-        for k, item in enumerate(load_instructions(args.instructions)):
-            for i in range(args.episodes):
-                jobs.append({**item, "seed": args.seed + i, "video": i < args.video, "video_dir": video_dir, "id": k})
-    else:
-        for task in tasks:
-            for split in splits:
-                for i in range(args.episodes):
-                    jobs.append(
-                        {
-                            "task": task,
-                            "split": split,
-                            "seed": args.seed + i,
-                            "video": i < args.video,
-                            "video_dir": video_dir,
-                        }
-                    )
-    results = list(
-        run_jobs(
-            _episode,
-            jobs,
-            args.workers,
-            _init,
-            (args.planner, args.latency, args.latency_scale, args.hold, args.walker, args.image_size),
-            desc=f"eval {args.planner}",
-            progress=not args.json,
-            postfix=lambda rs: f"success={sum(r['success'] for r in rs)}/{len(rs)}",
-        )
+    summary = evaluate(
+        args.planner,
+        tasks,
+        splits,
+        args.episodes,
+        args.latency,
+        args.latency_scale,
+        args.hold,
+        args.seed,
+        args.workers,
+        args.image_size,
+        args.walker,
+        args.video,
+        args.instructions,
+        args.out,
+        progress=not args.json,
     )
-    summary = summarize(results, args.planner, args.latency)
-    args.out.mkdir(parents=True, exist_ok=True)
-    stem = f"{args.planner}_{args.latency}"
-    (args.out / f"{stem}.json").write_text(json.dumps({**summary, "runs": results}, indent=1))
-    (args.out / f"{stem}.md").write_text(markdown_table(summary))
-    if args.json:
-        print(json.dumps(summary))
-    else:
-        print(markdown_table(summary))
+    print(json.dumps(summary) if args.json else markdown_table(summary))
 
 
 if __name__ == "__main__":

@@ -3,8 +3,10 @@
 A query issued at simulated time t with the observation at t returns its commands at
 t + L (L from the latency model). Until then the robot keeps executing the rest of the
 previous chunk; when that runs out it holds the last command (``hold="last"``) or stops
-in place (``hold="stop"``). The next query is issued as soon as the previous answer
-arrives, so a slow planner acts on stale images.
+in place (``hold="stop"``: nominal posture, zero velocity). The next query is issued as
+soon as the previous answer arrives (at most one query per 50 Hz step), so a slow
+planner acts on stale images. A fresh answer replaces what is left of the previous
+chunk; with zero latency the planner is therefore re-queried every control step.
 """
 
 from __future__ import annotations
@@ -69,8 +71,9 @@ def run_episode(
     hold: str = "last",
     image_every: int = 0,
     on_step: Callable[[Task, np.ndarray, dict], None] | None = None,
+    max_steps: int | None = None,
 ) -> EpisodeResult:
-    """Run one episode; `image_every` > 0 records every k-th egocentric image in `record`."""
+    """Run one episode (or `max_steps` of it); `image_every` > 0 records every k-th egocentric image."""
     if hold not in ("last", "stop"):
         raise ValueError("hold must be 'last' or 'stop'")
     obs = task.reset(seed)
@@ -95,7 +98,10 @@ def run_episode(
     step = 0
     while True:
         t = task.world.time
-        if pending is None:
+        if pending is not None and t + 1e-9 >= pending[0]:
+            queue, pending = list(pending[1]), None  # a fresh answer replaces what is left of the old chunk
+            arrivals.append(t)
+        if pending is None:  # the next query starts as soon as the previous answer has arrived
             commands, qinfo = planner.act(obs, task)
             commands = np.atleast_2d(np.asarray(commands, dtype=np.float64))
             if commands.shape[-1] != cmds.COMMAND_DIM or commands.shape[0] < 1:
@@ -103,10 +109,9 @@ def run_episode(
             pending = (t + max(0.0, float(latency(qinfo))), commands)
             queries += 1
             query_times.append(t)
-        if pending is not None and t + 1e-9 >= pending[0]:
-            queue = list(pending[1])
-            arrivals.append(t)
-            pending = None
+            if t + 1e-9 >= pending[0]:  # zero latency: usable in this very step
+                queue, pending = list(pending[1]), None
+                arrivals.append(t)
         if queue:
             command = queue.pop(0)
             executed += 1
@@ -129,9 +134,8 @@ def run_episode(
         if on_step is not None:
             on_step(task, command, obs)
         step += 1
-        if info.done:
+        if info.done or (max_steps is not None and step >= max_steps):
             break
-        # the next query starts as soon as the previous answer has arrived
     return EpisodeResult(
         task=task.name,
         split=task.split,

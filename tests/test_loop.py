@@ -1,0 +1,116 @@
+"""The asynchronous loop, latency models, instruction files and the main job."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from locomotion import commands as cmds
+from locomotion.policy import SHIPPED_WALKER, WalkerPolicy, load_walker
+from tasks import make_task
+from tasks.latency import load_profiles, make_latency
+from tasks.loop import run_episode
+
+needs_walker = pytest.mark.skipif(not SHIPPED_WALKER.is_file(), reason="no shipped walker yet")
+
+
+class FakePlanner:
+    """Answers query k with a chunk whose vx encodes (k, index in chunk)."""
+
+    name = "fake"
+
+    def __init__(self, chunk=10):
+        self.chunk = chunk
+        self.k = 0
+
+    def reset(self, task):
+        self.k = 0
+
+    def act(self, obs, task):
+        out = np.tile(cmds.make_command("trot"), (self.chunk, 1))
+        out[:, 0] = 0.01 * self.k + 0.001 * np.arange(self.chunk)  # vx
+        self.k += 1
+        return out, {"tokens": 4, "wall_time_s": 0.0}
+
+
+@pytest.fixture(scope="module")
+def walker():
+    return load_walker() if SHIPPED_WALKER.is_file() else WalkerPolicy()
+
+
+@pytest.mark.parametrize("latency_s,held", [(0.2, 10), (0.3, 15)])
+def test_commands_arrive_at_the_right_simulated_times(walker, latency_s, held):
+    task = make_task("go_to", seed=0, walker=walker, render=False)
+    res = run_episode(task, FakePlanner(10), seed=0, latency=lambda info: latency_s, max_steps=60)
+    # queries are issued when the previous answer arrives; answers arrive latency_s later
+    np.testing.assert_allclose(res.query_times[:3], [0.0, latency_s, 2 * latency_s], atol=1e-6)
+    np.testing.assert_allclose(res.arrival_times[:2], [latency_s, 2 * latency_s], atol=1e-6)
+    vx = np.array(res.record["commands"])[:, 0]
+    first = int(round(latency_s / 0.02))
+    assert np.all(vx[:first] == 0.0)  # nothing arrived yet: the nominal hold command
+    np.testing.assert_allclose(vx[first : first + 10], 0.001 * np.arange(10), atol=1e-9)  # chunk 0, in order
+    if latency_s > 0.2:  # the chunk (0.2 s) ran out before the next answer: the last command is held
+        np.testing.assert_allclose(vx[first + 10 : first + 15], 0.009, atol=1e-9)
+    assert res.held_steps >= held
+
+
+def test_no_latency_answers_at_once(walker):
+    task = make_task("go_to", seed=0, walker=walker, render=False)
+    res = run_episode(task, FakePlanner(1), seed=0, max_steps=20)
+    assert res.queries == 20 and res.held_steps == 0
+
+
+def test_latency_profiles_give_the_documented_rates():
+    fuyu = load_profiles()["fuyu-8b"]
+    assert fuyu.query_rate_hz(12) == pytest.approx(2.0)  # QUART: 12 tokens per query
+    assert fuyu.query_rate_hz(4) == pytest.approx(5.0)  # QUART-Online-10: 4 ACD tokens
+    assert 10 * fuyu.query_rate_hz(4) == pytest.approx(50.0)  # = the 50 Hz controller
+    assert make_latency("none")({"tokens": 12}) == 0.0
+    assert make_latency("measured")({"wall_time_s": 0.03}) == pytest.approx(0.03)
+    assert make_latency("fuyu-8b", scale=2.0)({"tokens": 12}) == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="unknown latency"):
+        make_latency("gpt-9")
+
+
+def test_instructions_file_round_trips(tmp_path):
+    from tasks.evaluate import load_instructions
+
+    spec = [{"task": "go_to", "split": "seen", "instructions": ["walk over to the red ball", "red ball please"]},
+            {"task": "crawl", "instruction": "get under that bar"}]
+    for name, text in (("i.json", json.dumps(spec)), ("i.yaml", "instructions:\n" + "".join(
+            f"  - {json.dumps(s)}\n" for s in spec))):
+        (tmp_path / name).write_text(text)
+        items = load_instructions(tmp_path / name)
+        assert [i["instruction"] for i in items] == ["walk over to the red ball", "red ball please",
+                                                     "get under that bar"]
+        assert items[2]["split"] == "seen"
+    (tmp_path / "bad.yaml").write_text("- task: teleport\n  instruction: x\n")
+    with pytest.raises(SystemExit, match="unknown task"):
+        load_instructions(tmp_path / "bad.yaml")
+    (tmp_path / "bad2.yaml").write_text("- task: go_to\n")
+    with pytest.raises(SystemExit, match="instruction"):
+        load_instructions(tmp_path / "bad2.yaml")
+
+
+def test_bad_evaluate_arguments_fail_before_simulating(tmp_path):
+    from tasks.evaluate import main
+
+    with pytest.raises(SystemExit, match="unknown planner"):
+        main(["--planner", "gpt", "--out", str(tmp_path)])
+    with pytest.raises(SystemExit, match="unknown task"):
+        main(["--tasks", "fly", "--out", str(tmp_path)])
+    with pytest.raises(SystemExit):
+        main(["--latency", "slow", "--out", str(tmp_path)])
+
+
+@needs_walker
+def test_main_job_runs_end_to_end_on_one_episode(tmp_path):
+    cmd = [sys.executable, "-m", "tasks.evaluate", "--planner", "expert", "--tasks", "go_to", "--episodes", "1",
+           "--workers", "1", "--json", "--out", str(tmp_path)]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    summary = json.loads(res.stdout.strip().splitlines()[-1])
+    assert summary["total_episodes"] == 1 and "go_to" in summary["success"]
+    assert (tmp_path / "expert_none.md").exists()
