@@ -6,7 +6,9 @@ Seeded. Every env runs one 20 s episode with commands resampled every 4 s from t
 training distribution and random pushes; domain randomisation and sensor noise stay on.
 Tracking RMSEs are *steady state*: the first `--settle` seconds after each command switch
 are excluded (the transient is reported separately as `*_rmse_all`), as REFERENCE.md
-advises. Contact match: the fraction of foot-steps where measured contact (force > 1 N)
+advises; `*_rmse` uses the instantaneous measured value every 50 Hz step, and
+`*_rmse_cycle_avg` the value averaged over one gait cycle (0.34 s), which removes the
+within-stride sway of a trotting body. Contact match: the fraction of foot-steps where measured contact (force > 1 N)
 equals the gait clock's desired contact. `throughput_ratio` is the full env step rate
 (policy + physics + observations + rewards) over the raw `mujoco.rollout` rate with the
 same models, envs, threads and states, measured in the same run.
@@ -30,6 +32,15 @@ from locomotion.env import WalkerEnvCfg, WalkerVecEnv
 from locomotion.policy import load_walker
 
 TRACKED = {"vx": "vx", "vy": "vy", "yaw": "wz", "height": "body_height", "pitch": "pitch"}
+CYCLE_STEPS = 17  # one gait cycle at the nominal 3 Hz, in 50 Hz steps
+
+
+def moving_average(x: np.ndarray, k: int) -> np.ndarray:
+    """Trailing mean over `k` steps along axis 0 (NaN where the window is incomplete or has NaN)."""
+    c = np.cumsum(np.concatenate([np.zeros((1,) + x.shape[1:]), x], axis=0), axis=0)
+    out = np.full(x.shape, np.nan)
+    out[k - 1 :] = (c[k:] - c[:-k]) / k
+    return out
 
 
 def run_bench(
@@ -42,6 +53,7 @@ def run_bench(
     resample_s: float = 4.0,
     progress: bool = True,
 ) -> dict:
+    torch.set_num_threads(1)  # a tiny MLP: extra threads only spin against the physics pool
     policy = load_walker(walker_path)
     trained = dict(getattr(policy, "env_cfg", {}).get("env", {}))
     trained.update(
@@ -61,6 +73,8 @@ def run_bench(
     steps = int(round(seconds / C.CONTROL_DT))
     settle = int(round(settle_s / C.CONTROL_DT))
     errors: dict[str, list[np.ndarray]] = {k: [] for k in TRACKED}
+    measured_log: dict[str, list[np.ndarray]] = {k: [] for k in TRACKED}
+    commanded_log: dict[str, list[np.ndarray]] = {k: [] for k in TRACKED}
     steady_masks: list[np.ndarray] = []
     match_by_gait: dict[str, list[float]] = {g: [] for g in cmds.GAITS}
     fell = np.zeros(num_envs, dtype=bool)
@@ -94,6 +108,8 @@ def run_bench(
         }
         for key, dim in TRACKED.items():
             errors[key].append(np.where(valid, measured[key] - cmd[:, cmds.IDX[dim]], np.nan))
+            measured_log[key].append(np.where(valid, measured[key], np.nan))
+            commanded_log[key].append(cmd[:, cmds.IDX[dim]].copy())
         steady = valid & (since_switch >= settle)
         steady_masks.append(steady)
         contact_ok = ((kin.foot_force > 1.0) == (env.desired_contact > 0.5)).mean(axis=1)
@@ -127,6 +143,12 @@ def run_bench(
         e = np.array(errors[key])
         result[f"{key}_rmse"] = float(np.sqrt(np.nanmean(np.where(steady_all, e, np.nan) ** 2)))
         result[f"{key}_rmse_all"] = float(np.sqrt(np.nanmean(e**2)))
+        # the same, on the measured value averaged over one gait cycle (at 3 Hz: 0.33 s), which
+        # removes the within-stride sway a trotting body always has
+        m = moving_average(np.array(measured_log[key]), CYCLE_STEPS)
+        steady_window = moving_average(steady_all.astype(float), CYCLE_STEPS) > 1 - 1e-9
+        e_avg = np.where(steady_window, m - np.array(commanded_log[key]), np.nan)
+        result[f"{key}_rmse_cycle_avg"] = float(np.sqrt(np.nanmean(e_avg**2)))
     result["fall_rate"] = float(fell.mean())
     result["falls"] = int(fell.sum())
     result["episodes"] = num_envs

@@ -33,7 +33,8 @@ SCRIPT: list[tuple[float, str, dict[str, float]]] = [
 
 def run_script(world: WalkerWorld, script=SCRIPT, video_size: tuple[int, int] | None = (480, 360)):
     """Execute the script; returns a log dict of arrays and the video frames."""
-    log: dict[str, list] = {k: [] for k in ("t", "cmd", "vx", "vy", "wz", "height", "pitch", "contact", "desired")}
+    keys = ("t", "cmd", "vx", "vy", "wz", "height", "pitch", "contact", "desired", "fallen")
+    log: dict[str, list] = {k: [] for k in keys}
     frames = []
     world.reset()
     steps_total = int(sum(d for d, _, _ in script) * C.CONTROL_HZ)
@@ -51,6 +52,7 @@ def run_script(world: WalkerWorld, script=SCRIPT, video_size: tuple[int, int] | 
                 log["pitch"].append(s.pitch)
                 log["contact"].append(s.foot_contact.copy())
                 log["desired"].append(world.desired_contact() > 0.5)
+                log["fallen"].append(s.fallen)
                 if video_size is not None and len(log["t"]) % 2 == 0:  # 25 fps
                     frames.append(world.render(C.TRACKING_CAMERA, *video_size))
                 bar.update(1)
@@ -81,7 +83,7 @@ def plot_tracking(log: dict[str, np.ndarray], path: Path, script=SCRIPT) -> None
     for duration, label, _ in script:
         for ax in axes:
             ax.axvline(t0, color="grey", lw=0.5)
-        axes[0].text(t0 + 0.05, axes[0].get_ylim()[1], label, fontsize=7, va="top", rotation=0)
+        axes[-1].text(t0 + 0.05, axes[-1].get_ylim()[0], label, fontsize=6, va="bottom", rotation=90)
         t0 += duration
     axes[0].legend(loc="lower right")
     axes[-1].set_xlabel("time [s]")
@@ -98,6 +100,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--no-video", action="store_true")
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
+    import torch
+
+    torch.set_num_threads(1)
     world = WalkerWorld(walker=args.walker)
     log, frames = run_script(world, video_size=None if args.no_video else (480, 360))
     plot_tracking(log, args.out / "tracking.png")
@@ -107,8 +112,8 @@ def main(argv: list[str] | None = None) -> None:
 
         imageio.mimwrite(args.out / "walker.mp4", frames, fps=25, macro_block_size=8)
         print(f"video: {args.out / 'walker.mp4'}")
-    fell = np.any([False])
-    print(f"commands clipped: {world.clipper.num_clipped}/{world.clipper.num_commands}; fell: {bool(fell)}")
+    print(f"commands clipped: {world.clipper.num_clipped}/{world.clipper.num_commands}; "
+          f"fell: {bool(log['fallen'].any())}")
 
 
 if __name__ == "__main__":
