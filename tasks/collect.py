@@ -23,6 +23,7 @@ from tasks import SPLITS, TASKS, make_task
 from tasks.dataset import FORMAT_VERSION, append_manifest, episode_path, load_manifest, write_episode
 from tasks.loop import ExpertPlanner, run_episode
 from tasks.parallel import run_jobs
+from tasks.video import VideoRecorder
 
 _WORKER: dict = {}
 
@@ -48,14 +49,9 @@ def _init_worker(walker: str | None, image_size: int) -> None:
 def collect_one(job: tuple[str, str, int, int, str, bool]) -> dict:
     task_name, split, seed, image_every, out, video = job
     task = make_task(task_name, split, seed, image_size=_WORKER["image_size"], walker=_WORKER["walker"])
-    frames: list[np.ndarray] = []
-
-    def grab(t, command, obs):
-        if video and t.steps % 2 == 0:
-            frames.append(np.concatenate([t.render_third_person(320, 240), _ego(obs, 240)], axis=1))
-
+    recorder = VideoRecorder() if video else None
     t0 = time.time()
-    res = run_episode(task, ExpertPlanner(), seed, image_every=image_every, on_step=grab if video else None)
+    res = run_episode(task, ExpertPlanner(), seed, image_every=image_every, on_step=recorder)
     rec = res.record
     commands = np.array(rec["commands"], dtype=np.float32)
     if res.success:
@@ -83,12 +79,8 @@ def collect_one(job: tuple[str, str, int, int, str, bool]) -> dict:
     }
     path = episode_path(Path(out), task_name, split, seed, res.success)
     write_episode(path, arrays, meta)
-    if video and frames:
-        import imageio.v2 as imageio
-
-        vdir = Path(out) / "videos"
-        vdir.mkdir(parents=True, exist_ok=True)
-        imageio.mimwrite(vdir / f"{task_name}_{split}_{seed:06d}.mp4", frames, fps=25, macro_block_size=8)
+    if recorder is not None:
+        recorder.write(Path(out) / "videos" / f"{task_name}_{split}_{seed:06d}.mp4")
     task.close()
     return {
         **meta,
@@ -97,15 +89,6 @@ def collect_one(job: tuple[str, str, int, int, str, bool]) -> dict:
         "frames": len(rec["images"]),
         "wall_s": time.time() - t0,
     }
-
-
-def _ego(obs: dict, size: int) -> np.ndarray:
-    img = obs["image"]
-    reps = max(1, size // img.shape[0])
-    big = np.kron(img, np.ones((reps, reps, 1), dtype=np.uint8))
-    pad = np.zeros((240, size, 3), dtype=np.uint8)
-    pad[: min(240, big.shape[0]), : min(size, big.shape[1])] = big[:240, :size]
-    return pad
 
 
 def collect(

@@ -25,6 +25,7 @@ from tasks import SPLITS, TASKS, make_task
 from tasks.latency import make_latency
 from tasks.loop import ExpertPlanner, run_episode
 from tasks.parallel import run_jobs
+from tasks.video import VideoRecorder
 
 PLANNERS = ("expert", "quart", "quart-online-1", "quart-online-5", "quart-online-10")
 _W: dict[str, Any] = {}
@@ -96,26 +97,11 @@ def _episode(job: dict[str, Any]) -> dict[str, Any]:
         instruction=job.get("instruction"),
         render=_W["planner"].name != "expert" or job["video"],
     )
-    frames: list[np.ndarray] = []
-
-    def grab(t, command, obs):
-        if t.steps % 2 == 0:
-            frames.append(video_frame(t, obs))
-
+    recorder = VideoRecorder() if job["video"] else None
     t0 = time.time()
-    res = run_episode(
-        task, _W["planner"], job["seed"], latency=_W["latency"], hold=_W["hold"], on_step=grab if job["video"] else None
-    )
-    if job["video"] and frames:
-        import imageio.v2 as imageio
-
-        Path(job["video_dir"]).mkdir(parents=True, exist_ok=True)
-        imageio.mimwrite(
-            Path(job["video_dir"]) / f"{job['task']}_{job['split']}_{job['seed']}.mp4",
-            frames,
-            fps=25,
-            macro_block_size=8,
-        )
+    res = run_episode(task, _W["planner"], job["seed"], latency=_W["latency"], hold=_W["hold"], on_step=recorder)
+    if recorder is not None:
+        recorder.write(Path(job["video_dir"]) / f"{job['task']}_{job['split']}_{job['seed']}.mp4")
     task.close()
     return {
         "task": res.task,
@@ -137,19 +123,6 @@ def mean_latency(res) -> float:
     """Mean simulated time between issuing a query and its answer arriving."""
     n = len(res.arrival_times)
     return float(np.mean(np.array(res.arrival_times) - np.array(res.query_times[:n]))) if n else 0.0
-
-
-def video_frame(task, obs) -> np.ndarray:
-    """Third-person view + egocentric view, instruction overlaid."""
-    from PIL import Image, ImageDraw
-
-    third = task.render_third_person(320, 240)
-    ego = np.array(Image.fromarray(obs["image"]).resize((240, 240), Image.NEAREST))
-    frame = Image.fromarray(np.concatenate([third, ego], axis=1))
-    draw = ImageDraw.Draw(frame)
-    draw.rectangle([0, 0, 560, 14], fill=(0, 0, 0))
-    draw.text((4, 2), f"{task.instruction}  t={task.world.time:4.1f}s", fill=(255, 255, 255))
-    return np.array(frame)
 
 
 def summarize(results: list[dict], planner: str, latency: str) -> dict[str, Any]:

@@ -70,10 +70,15 @@ def run_episode(
     latency: LatencyFn = no_latency,
     hold: str = "last",
     image_every: int = 0,
-    on_step: Callable[[Task, np.ndarray, dict], None] | None = None,
+    on_step: Callable[[Task, np.ndarray, dict, dict], None] | None = None,
     max_steps: int | None = None,
 ) -> EpisodeResult:
-    """Run one episode (or `max_steps` of it); `image_every` > 0 records every k-th egocentric image."""
+    """Run one episode (or `max_steps` of it); `image_every` > 0 records every k-th egocentric image.
+
+    `on_step(task, command, obs, event)` is called after every control step; `event` tells
+    whether an answer arrived this step, whether the command was fresh or held, the chunk
+    index and how many of its commands are left.
+    """
     if hold not in ("last", "stop"):
         raise ValueError("hold must be 'last' or 'stop'")
     obs = task.reset(seed)
@@ -98,6 +103,7 @@ def run_episode(
     step = 0
     while True:
         t = task.world.time
+        arrived_before = len(arrivals)
         if pending is not None and t + 1e-9 >= pending[0]:
             queue, pending = list(pending[1]), None  # a fresh answer replaces what is left of the old chunk
             arrivals.append(t)
@@ -132,7 +138,17 @@ def run_episode(
         rec["yaw"].append(s.yaw)
         rec["fresh"].append(fresh)
         if on_step is not None:
-            on_step(task, command, obs)
+            on_step(
+                task,
+                command,
+                obs,
+                {
+                    "arrived": len(arrivals) > arrived_before,
+                    "fresh": fresh,
+                    "chunk": len(arrivals) - 1,
+                    "left_in_chunk": len(queue),
+                },
+            )
         step += 1
         if info.done or (max_steps is not None and step >= max_steps):
             break
