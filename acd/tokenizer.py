@@ -16,6 +16,7 @@ import torch
 from acd.model import ACDConfig, ACDModel
 from locomotion import commands as cmds
 from locomotion.config import ConfigError, from_dict
+from locomotion.io import load_checked
 
 ACD_FORMAT = "quart-acd-v1"
 ASSETS = Path(__file__).parent / "assets"
@@ -105,14 +106,7 @@ class ACDTokenizer:
 def load_tokenizer(chunk_len_or_path: int | str | Path = 10, device: str = "cpu") -> ACDTokenizer:
     """Load a shipped tokenizer by chunk length, or any tokenizer file by path."""
     path = shipped_path(chunk_len_or_path) if isinstance(chunk_len_or_path, int) else Path(chunk_len_or_path)
-    if not path.is_file():
-        raise TokenizerError(f"ACD tokenizer not found: {path} (train it: python -m acd.train)")
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # noqa: BLE001
-        raise TokenizerError(f"ACD tokenizer {path} is corrupt or not a torch file: {exc}") from exc
-    if not isinstance(blob, dict) or blob.get("format") != ACD_FORMAT:
-        raise TokenizerError(f"{path} is not an ACD tokenizer (expected format {ACD_FORMAT!r})")
+    blob = load_checked(path, ACD_FORMAT, TokenizerError, "ACD tokenizer", "train it: python -m acd.train")
     try:
         cfg = from_dict(ACDConfig, blob["config"], where=str(path))
     except ConfigError as exc:

@@ -12,7 +12,6 @@ best-validation model is exported to `train.export`.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import time
@@ -28,7 +27,7 @@ from acd.data import dataset_episodes, split_episodes, synthetic_episodes, windo
 from acd.metrics import reconstruction_metrics
 from acd.model import ACDConfig, ACDModel
 from acd.tokenizer import ACDTokenizer
-from locomotion.config import load_config
+from locomotion.io import atomic_torch_save, training_cli
 
 
 @dataclass
@@ -173,8 +172,7 @@ def train(cfg: ACDRunConfig, resume: bool = False) -> Path:
             "elapsed": elapsed0 + time.time() - t0,
             "config": json.dumps(asdict(cfg)),
         }
-        torch.save(blob, run / "checkpoint.pt.tmp")
-        (run / "checkpoint.pt.tmp").replace(ckpt)
+        atomic_torch_save(blob, ckpt)
     writer.close()
     if tc.export and (run / "tokenizer.pt").exists():
         Path(tc.export).parent.mkdir(parents=True, exist_ok=True)
@@ -184,12 +182,7 @@ def train(cfg: ACDRunConfig, resume: bool = False) -> Path:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--config", default="configs/acd_chunk10.yaml")
-    parser.add_argument("--resume", action="store_true")
-    parser.add_argument("overrides", nargs="*")
-    args = parser.parse_args(argv)
-    train(load_config(ACDRunConfig, args.config, args.overrides), resume=args.resume)
+    training_cli(__doc__, ACDRunConfig, "configs/acd_chunk10.yaml", train, argv)
 
 
 if __name__ == "__main__":

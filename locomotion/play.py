@@ -112,8 +112,9 @@ def main(argv: list[str] | None = None) -> None:
 
         imageio.mimwrite(args.out / "walker.mp4", frames, fps=25, macro_block_size=8)
         print(f"video: {args.out / 'walker.mp4'}")
-    print(f"commands clipped: {world.clipper.num_clipped}/{world.clipper.num_commands}; "
-          f"fell: {bool(log['fallen'].any())}")
+    print(
+        f"commands clipped: {world.clipper.num_clipped}/{world.clipper.num_commands}; fell: {bool(log['fallen'].any())}"
+    )
 
 
 if __name__ == "__main__":

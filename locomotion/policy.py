@@ -16,6 +16,7 @@ import torch
 from torch import nn
 
 from locomotion import constants as C
+from locomotion.io import load_checked
 from locomotion.kinematics import ACTOR_OBS_DIM
 
 WALKER_FORMAT = "quart-walker-v1"
@@ -96,14 +97,7 @@ def save_walker(
 def load_walker(path: str | Path | None = None, device: str = "cpu") -> WalkerPolicy:
     """Load the frozen walker; a missing, corrupt or foreign file is a `CheckpointError` naming it."""
     path = Path(path) if path is not None else SHIPPED_WALKER
-    if not path.is_file():
-        raise CheckpointError(f"walker checkpoint not found: {path}")
-    try:
-        blob = torch.load(path, map_location=device, weights_only=True)
-    except Exception as exc:  # noqa: BLE001 - any unpickling failure means a bad file
-        raise CheckpointError(f"walker checkpoint {path} is corrupt or not a torch file: {exc}") from exc
-    if not isinstance(blob, dict) or blob.get("format") != WALKER_FORMAT:
-        raise CheckpointError(f"{path} is not a walker checkpoint (expected format {WALKER_FORMAT!r})")
+    blob = load_checked(path, WALKER_FORMAT, CheckpointError, "walker checkpoint")
     if blob["obs_dim"] != ACTOR_OBS_DIM:
         raise CheckpointError(f"{path}: observation size {blob['obs_dim']} does not match this code's {ACTOR_OBS_DIM}")
     policy = WalkerPolicy(blob["obs_dim"], tuple(blob["hidden_dims"]), blob["activation"])

@@ -86,7 +86,7 @@ def test_bad_tokens_and_files_are_clear_errors(tmp_path):
     with pytest.raises(TokenizerError, match="bad.pt"):
         load_tokenizer(bad)
     torch.save({"format": "something-else"}, tmp_path / "other.pt")
-    with pytest.raises(TokenizerError, match="not an ACD tokenizer"):
+    with pytest.raises(TokenizerError, match="not a valid ACD tokenizer"):
         load_tokenizer(tmp_path / "other.pt")
 
 

@@ -77,14 +77,21 @@ def test_latency_profiles_give_the_documented_rates():
 def test_instructions_file_round_trips(tmp_path):
     from tasks.evaluate import load_instructions
 
-    spec = [{"task": "go_to", "split": "seen", "instructions": ["walk over to the red ball", "red ball please"]},
-            {"task": "crawl", "instruction": "get under that bar"}]
-    for name, text in (("i.json", json.dumps(spec)), ("i.yaml", "instructions:\n" + "".join(
-            f"  - {json.dumps(s)}\n" for s in spec))):
+    spec = [
+        {"task": "go_to", "split": "seen", "instructions": ["walk over to the red ball", "red ball please"]},
+        {"task": "crawl", "instruction": "get under that bar"},
+    ]
+    for name, text in (
+        ("i.json", json.dumps(spec)),
+        ("i.yaml", "instructions:\n" + "".join(f"  - {json.dumps(s)}\n" for s in spec)),
+    ):
         (tmp_path / name).write_text(text)
         items = load_instructions(tmp_path / name)
-        assert [i["instruction"] for i in items] == ["walk over to the red ball", "red ball please",
-                                                     "get under that bar"]
+        assert [i["instruction"] for i in items] == [
+            "walk over to the red ball",
+            "red ball please",
+            "get under that bar",
+        ]
         assert items[2]["split"] == "seen"
     (tmp_path / "bad.yaml").write_text("- task: teleport\n  instruction: x\n")
     with pytest.raises(SystemExit, match="unknown task"):
@@ -107,8 +114,22 @@ def test_bad_evaluate_arguments_fail_before_simulating(tmp_path):
 
 @needs_walker
 def test_main_job_runs_end_to_end_on_one_episode(tmp_path):
-    cmd = [sys.executable, "-m", "tasks.evaluate", "--planner", "expert", "--tasks", "go_to", "--episodes", "1",
-           "--workers", "1", "--json", "--out", str(tmp_path)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "tasks.evaluate",
+        "--planner",
+        "expert",
+        "--tasks",
+        "go_to",
+        "--episodes",
+        "1",
+        "--workers",
+        "1",
+        "--json",
+        "--out",
+        str(tmp_path),
+    ]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
     summary = json.loads(res.stdout.strip().splitlines()[-1])

@@ -39,5 +39,5 @@ def test_bad_walker_files_are_clear_errors(tmp_path):
         load_walker(bad)
     foreign = tmp_path / "foreign.pt"
     torch.save({"weights": torch.zeros(3)}, foreign)
-    with pytest.raises(CheckpointError, match="not a walker checkpoint"):
+    with pytest.raises(CheckpointError, match="not a valid walker checkpoint"):
         load_walker(foreign)

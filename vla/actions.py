@@ -22,7 +22,25 @@ from locomotion import commands as cmds
 NUM_BINS = 256
 
 
-class BinVocab:
+class _Vocab:
+    """Shared checks; subclasses define tokens_per_query and allowed_range."""
+
+    tokens_per_query: int
+
+    def allowed_range(self, position: int) -> tuple[int, int]:
+        raise NotImplementedError
+
+    def check(self, ids: torch.Tensor) -> None:
+        """Shape and per-position range of an answer; a bad id is a clear error."""
+        if ids.ndim != 2 or ids.shape[1] != self.tokens_per_query:
+            raise ValueError(f"expected ids of shape [B, {self.tokens_per_query}], got {tuple(ids.shape)}")
+        for p in range(self.tokens_per_query):
+            lo, hi = self.allowed_range(p)
+            if ((ids[:, p] < lo) | (ids[:, p] >= hi)).any():
+                raise ValueError(f"token at position {p} outside its allowed range [{lo}, {hi})")
+
+
+class BinVocab(_Vocab):
     name = "bins"
 
     def __init__(self, num_bins: int = NUM_BINS) -> None:
@@ -52,16 +70,8 @@ class BinVocab:
         x = self._low + (bins.float() + 0.5) / self.num_bins * (self._high - self._low)
         return torch.as_tensor(cmds.snap_discrete(x.numpy()), dtype=torch.float32)[:, None, :]
 
-    def check(self, ids: torch.Tensor) -> None:
-        if ids.ndim != 2 or ids.shape[1] != self.tokens_per_query:
-            raise ValueError(f"expected ids of shape [B, {self.tokens_per_query}], got {tuple(ids.shape)}")
-        for p in range(self.tokens_per_query):
-            lo, hi = self.allowed_range(p)
-            if ((ids[:, p] < lo) | (ids[:, p] >= hi)).any():
-                raise ValueError(f"token at position {p} outside its allowed range [{lo}, {hi})")
 
-
-class ACDVocab:
+class ACDVocab(_Vocab):
     name = "acd"
 
     def __init__(self, tokenizer) -> None:
@@ -87,14 +97,6 @@ class ACDVocab:
         ids = torch.as_tensor(ids).long().cpu()
         self.check(ids)
         return self.tok.decode(ids - self._offsets()).cpu()
-
-    def check(self, ids: torch.Tensor) -> None:
-        if ids.ndim != 2 or ids.shape[1] != self.tokens_per_query:
-            raise ValueError(f"expected ids of shape [B, {self.tokens_per_query}], got {tuple(ids.shape)}")
-        for p in range(self.tokens_per_query):
-            lo, hi = self.allowed_range(p)
-            if ((ids[:, p] < lo) | (ids[:, p] >= hi)).any():
-                raise ValueError(f"token at position {p} outside its allowed range [{lo}, {hi})")
 
 
 def make_vocab(variant: str, tokenizer_source=None):

@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from locomotion.config import ConfigError, from_dict
+from locomotion.io import load_checked
 from vla.actions import make_vocab
 from vla.model import VARIANTS, VLAConfig, VLAModel
 from vla.text import make_text_encoder
@@ -103,14 +104,7 @@ def load_planner(
         path, expect_variant = shipped_path(variant_or_path), variant_or_path
     else:
         path = Path(variant_or_path)
-    if not path.is_file():
-        raise PlannerError(f"planner checkpoint not found: {path} (train it: python -m vla.train)")
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # noqa: BLE001
-        raise PlannerError(f"planner checkpoint {path} is corrupt or not a torch file: {exc}") from exc
-    if not isinstance(blob, dict) or blob.get("format") != VLA_FORMAT:
-        raise PlannerError(f"{path} is not a VLA planner checkpoint (expected format {VLA_FORMAT!r})")
+    blob = load_checked(path, VLA_FORMAT, PlannerError, "VLA planner checkpoint", "train it: python -m vla.train")
     try:
         cfg = from_dict(VLAConfig, blob["config"], where=str(path))
     except ConfigError as exc:

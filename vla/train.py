@@ -12,7 +12,6 @@ exported to `train.export`.
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import time
@@ -27,7 +26,7 @@ from tqdm import tqdm
 
 from acd.data import split_episodes
 from locomotion import commands as cmds
-from locomotion.config import load_config
+from locomotion.io import atomic_torch_save, training_cli
 from tasks.dataset import load_manifest
 from vla.data import PlannerData
 from vla.model import VLAConfig
@@ -184,8 +183,7 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
                     "best": best,
                     "elapsed": elapsed0 + time.time() - t0,
                 }
-                torch.save(blob, run / "checkpoint.pt.tmp")
-                (run / "checkpoint.pt.tmp").replace(ckpt)
+                atomic_torch_save(blob, ckpt)
             if world > 1:
                 dist.barrier()
     bar.close()
@@ -202,12 +200,7 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--config", default="configs/vla_quart-online-10.yaml")
-    parser.add_argument("--resume", action="store_true")
-    parser.add_argument("overrides", nargs="*")
-    args = parser.parse_args(argv)
-    train(load_config(VLARunConfig, args.config, args.overrides), resume=args.resume)
+    training_cli(__doc__, VLARunConfig, "configs/vla_quart-online-10.yaml", train, argv)
 
 
 if __name__ == "__main__":

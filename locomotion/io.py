@@ -1,0 +1,55 @@
+"""Small shared helpers for files every stage writes: atomic torch saves, checked loads, a train CLI."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import torch
+
+
+def atomic_torch_save(obj: Any, path: str | Path) -> Path:
+    """`torch.save` to a temporary name, then rename: a crash never leaves a half-written file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(obj, tmp)
+    tmp.replace(path)
+    return path
+
+
+def load_checked(path: str | Path, fmt: str, error: type[Exception], what: str, hint: str = "") -> dict:
+    """`torch.load(weights_only=True)` a dict tagged ``format=fmt``; any problem is `error` naming the file."""
+    path = Path(path)
+    if not path.is_file():
+        raise error(f"{what} not found: {path}" + (f" ({hint})" if hint else ""))
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - any unpickling failure means a bad file
+        raise error(f"{what} {path} is corrupt or not a torch file: {exc}") from exc
+    if not isinstance(blob, dict) or blob.get("format") != fmt:
+        raise error(f"{path} is not a valid {what} file (expected format {fmt!r})")
+    return blob
+
+
+def halve(state: dict[str, torch.Tensor], keep: Callable[[str], bool] = lambda k: False) -> dict[str, torch.Tensor]:
+    """Float tensors to float16 for shipping (except keys where `keep(key)`), detached CPU copies."""
+    return {
+        k: (v.half() if v.is_floating_point() and not keep(k) else v).detach().cpu().clone() for k, v in state.items()
+    }
+
+
+def training_cli(
+    doc: str | None, cfg_cls: type, default_config: str, train: Callable[..., Any], argv: list[str] | None = None
+) -> None:
+    """The shared `python -m <stage>.train --config FILE [key=value ...] [--resume]` entry point."""
+    from locomotion.config import load_config
+
+    parser = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--config", default=default_config)
+    parser.add_argument("--resume", action="store_true", help="continue from the run's checkpoint")
+    parser.add_argument("overrides", nargs="*", help="key=value overrides, e.g. train.epochs=5")
+    args = parser.parse_args(argv)
+    train(load_config(cfg_cls, args.config, args.overrides), resume=args.resume)
