@@ -9,9 +9,25 @@ Public API for the later stages::
     rgb = world.render("head_camera", 64, 64)
 """
 
+import ctypes.util
 import os
+import sys
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # headless offscreen rendering; osmesa also works
+
+def _pick_gl_backend() -> None:
+    """Headless rendering: EGL by default, OSMesa if EGL is missing (said once), unless the user chose."""
+    if "MUJOCO_GL" in os.environ:
+        return
+    if ctypes.util.find_library("EGL") is not None:
+        os.environ["MUJOCO_GL"] = "egl"
+    elif ctypes.util.find_library("OSMesa") is not None:
+        os.environ["MUJOCO_GL"] = "osmesa"
+        print("locomotion: libEGL not found, rendering offscreen with OSMesa (slower)", file=sys.stderr)
+    else:
+        os.environ["MUJOCO_GL"] = "egl"  # rendering will fail with a clear message (WalkerWorld.render)
+
+
+_pick_gl_backend()
 os.environ.setdefault("LP_NUM_THREADS", "0")  # llvmpipe: single-threaded is fastest for tiny images
 
 from locomotion import commands, constants  # noqa: E402

@@ -145,7 +145,16 @@ class WalkerWorld:
         """RGB image (height, width, 3) uint8 from a named camera, rendered offscreen."""
         key = (width, height)
         if key not in self._renderers:
-            self._renderers[key] = mujoco.Renderer(self.model, height=height, width=width)
+            try:
+                self._renderers[key] = mujoco.Renderer(self.model, height=height, width=width)
+            except Exception as exc:  # noqa: BLE001 - GL errors come in several types
+                import os
+
+                raise RuntimeError(
+                    f"offscreen rendering failed with MUJOCO_GL={os.environ.get('MUJOCO_GL')!r}: {exc}. "
+                    "Install EGL (apt install libegl1) or OSMesa (apt install libosmesa6) and set "
+                    "MUJOCO_GL=egl or MUJOCO_GL=osmesa before starting Python."
+                ) from exc
         renderer = self._renderers[key]
         renderer.update_scene(self.data, camera=camera)
         return renderer.render().copy()
