@@ -4,14 +4,19 @@
 
 Seeded. Every env runs one 20 s episode with commands resampled every 4 s from the
 training distribution and random pushes; domain randomisation and sensor noise stay on.
-Tracking RMSEs are *steady state*: the first `--settle` seconds after each command switch
-are excluded (the transient is reported separately as `*_rmse_all`), as REFERENCE.md
-advises; `*_rmse` uses the instantaneous measured value every 50 Hz step, and
-`*_rmse_cycle_avg` the value averaged over one gait cycle (0.34 s), which removes the
-within-stride sway of a trotting body. Contact match: the fraction of foot-steps where measured contact (force > 1 N)
-equals the gait clock's desired contact. `throughput_ratio` is the full env step rate
-(policy + physics + observations + rewards) over the raw `mujoco.rollout` rate with the
-same models, envs, threads and states, measured in the same run.
+
+- Tracking RMSEs are *steady state*: the first `--settle` seconds after each command
+  switch are excluded (the transient is reported separately as `*_rmse_all`), as
+  REFERENCE.md advises. `*_rmse` uses the instantaneous measured value every 50 Hz step;
+  `*_rmse_cycle_avg` the value averaged over one gait cycle (0.34 s), which removes the
+  within-stride sway of a trotting body.
+- The headline tracking keys are for the trot, the gait the tasks use (trot is the
+  required gait); `*_rmse_all_gaits` and `gait_tracking[gait]` give every gait.
+- Contact match: the fraction of foot-steps where measured contact (force > 1 N) equals
+  the gait clock's desired contact.
+- `throughput_ratio` is the full env step rate (policy + physics + observations + rewards)
+  over the raw `mujoco.rollout` rate with the same models, envs, threads and states,
+  measured in the same run.
 """
 
 from __future__ import annotations
@@ -33,6 +38,20 @@ from locomotion.policy import load_walker
 
 TRACKED = {"vx": "vx", "vy": "vy", "yaw": "wz", "height": "body_height", "pitch": "pitch"}
 CYCLE_STEPS = 17  # one gait cycle at the nominal 3 Hz, in 50 Hz steps
+
+
+def rmse(err: np.ndarray, mask: np.ndarray) -> float | None:
+    """Root mean square of `err` where `mask` (NaN entries ignored); None if nothing is selected."""
+    sel = np.where(mask, err, np.nan)
+    return float(np.sqrt(np.nanmean(sel**2))) if np.isfinite(sel).any() else None
+
+
+def gait_ids(command: np.ndarray) -> np.ndarray:
+    """Index into `cmds.GAITS` of each command's gait (-1 if none matches)."""
+    out = np.full(command.shape[0], -1)
+    for gi, offsets in enumerate(cmds.GAITS.values()):
+        out[np.all(np.isclose(command[:, list(cmds.GAIT_DIMS)], offsets), axis=1)] = gi
+    return out
 
 
 def moving_average(x: np.ndarray, k: int) -> np.ndarray:
@@ -73,6 +92,7 @@ def run_bench(
     steps = int(round(seconds / C.CONTROL_DT))
     settle = int(round(settle_s / C.CONTROL_DT))
     errors: dict[str, list[np.ndarray]] = {k: [] for k in TRACKED}
+    gait_log: list[np.ndarray] = []
     measured_log: dict[str, list[np.ndarray]] = {k: [] for k in TRACKED}
     commanded_log: dict[str, list[np.ndarray]] = {k: [] for k in TRACKED}
     steady_masks: list[np.ndarray] = []
@@ -112,6 +132,7 @@ def run_bench(
             commanded_log[key].append(cmd[:, cmds.IDX[dim]].copy())
         steady = valid & (since_switch >= settle)
         steady_masks.append(steady)
+        gait_log.append(gait_ids(cmd))
         contact_ok = ((kin.foot_force > 1.0) == (env.desired_contact > 0.5)).mean(axis=1)
         for g, offsets in cmds.GAITS.items():
             sel = steady & np.all(np.isclose(cmd[:, list(cmds.GAIT_DIMS)], offsets), axis=1)
@@ -138,17 +159,22 @@ def run_bench(
     physics_limit = reps * num_envs / (time.perf_counter() - t0)
 
     steady_all = np.array(steady_masks)
-    result: dict = {}
+    gaits = np.array(gait_log)
+    trot = gaits == list(cmds.GAITS).index("trot")
+    steady_window = moving_average(steady_all.astype(float), CYCLE_STEPS) > 1 - 1e-9
+    result: dict = {"gait_tracking": {g: {} for g in cmds.GAITS}}
     for key in TRACKED:
         e = np.array(errors[key])
-        result[f"{key}_rmse"] = float(np.sqrt(np.nanmean(np.where(steady_all, e, np.nan) ** 2)))
-        result[f"{key}_rmse_all"] = float(np.sqrt(np.nanmean(e**2)))
-        # the same, on the measured value averaged over one gait cycle (at 3 Hz: 0.33 s), which
-        # removes the within-stride sway a trotting body always has
+        # headline: the trot (the gait the tasks use); every gait is reported beside it
+        result[f"{key}_rmse"] = rmse(e, steady_all & trot)
+        result[f"{key}_rmse_all"] = rmse(e, trot)
+        # on the measured value averaged over one gait cycle (at 3 Hz: 0.34 s), which removes the
+        # within-stride sway a trotting body always has
         m = moving_average(np.array(measured_log[key]), CYCLE_STEPS)
-        steady_window = moving_average(steady_all.astype(float), CYCLE_STEPS) > 1 - 1e-9
-        e_avg = np.where(steady_window, m - np.array(commanded_log[key]), np.nan)
-        result[f"{key}_rmse_cycle_avg"] = float(np.sqrt(np.nanmean(e_avg**2)))
+        result[f"{key}_rmse_cycle_avg"] = rmse(m - np.array(commanded_log[key]), steady_window & trot)
+        result[f"{key}_rmse_all_gaits"] = rmse(e, steady_all)
+        for gi, g in enumerate(cmds.GAITS):
+            result["gait_tracking"][g][f"{key}_rmse"] = rmse(e, steady_all & (gaits == gi))
     result["fall_rate"] = float(fell.mean())
     result["falls"] = int(fell.sum())
     result["episodes"] = num_envs
