@@ -1,6 +1,6 @@
 """crawl: pass under a bar of varying height by lowering the body; touching the bar fails.
 
-The bar's underside is 0.29-0.34 m above the ground: below the standing robot's top
+The bar (coloured from the split's palette) has its underside 0.29-0.34 m above the ground: below the standing robot's top
 (about 0.36 m) and above its top when walking at 0.20 m body height. Success: 1.0 m past
 the bar (the paper's 1.0 m radius around the goal point beyond it).
 """
@@ -11,6 +11,7 @@ import numpy as np
 
 from tasks.base import Task
 from tasks.scene import add_box, geom_ids
+from tasks.vocab import COLORS, colors_for
 
 BAR_THICKNESS = 0.04
 
@@ -24,6 +25,7 @@ class Crawl(Task):
         self.layout["bar_y"] = float(rng.uniform(-0.3, 0.3))
         self.layout["bar_height"] = float(rng.uniform(0.29, 0.34))  # underside
         self.layout["goal_xy"] = (self.layout["bar_x"] + 1.5, self.layout["bar_y"])
+        self.layout["bar_color"] = str(rng.choice(colors_for(self.split)))
         return {}
 
     def _add_objects(self, spec):
