@@ -1,7 +1,8 @@
 """crawl: pass under a bar of varying height by lowering the body; touching the bar fails.
 
-The bar (coloured from the split's palette) has its underside 0.29-0.34 m above the ground: below the standing robot's top
-(about 0.36 m) and above its top when walking at 0.20 m body height. Success: 1.0 m past
+The bar (coloured from the split's palette) has its underside 0.29-0.34 m above the
+ground: below the standing robot's top (about 0.36 m) and above its top when walking at
+0.20 m body height. Success: 1.0 m past
 the bar (the paper's 1.0 m radius around the goal point beyond it).
 """
 
@@ -36,7 +37,7 @@ class Crawl(Task):
             "bar_beam",
             (0, 0, h + BAR_THICKNESS / 2),
             (BAR_THICKNESS / 2, 1.2, BAR_THICKNESS / 2),
-            (0.9, 0.45, 0.1, 1),
+            COLORS[self.layout["bar_color"]],
         )
         for side in (-1, 1):
             add_box(
