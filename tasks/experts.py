@@ -71,18 +71,34 @@ def detour(xy: np.ndarray, goal: np.ndarray, obstacles: list[np.ndarray], cleara
 
 
 class Expert:
-    """Base: subclasses implement `plan(task, priv) -> (vx, vy, wz, posture overrides)`."""
+    """Base: subclasses implement `plan(task, priv) -> (vx, vy, wz, posture overrides)`.
+
+    The raw plan is a feedback law on noisy state; the command stream is low-passed
+    (first order, `smoothing` per 50 Hz step, about 70 ms) so that it is smooth, as a
+    planner's output should be and as the ACD tokenizer can compress.
+    """
+
+    smoothing = 0.25
 
     def __init__(self) -> None:
-        self.phase = "go"
+        self.reset()
 
     def reset(self) -> None:
         self.phase = "go"
+        self._command: np.ndarray | None = None
 
     def act(self, task: Task) -> np.ndarray:
         priv = task.privileged()
         vx, vy, wz, extra = self.plan(task, priv)
-        return cmds.make_command("trot", vx=vx, vy=vy, wz=wz, **extra)
+        raw = cmds.make_command("trot", vx=vx, vy=vy, wz=wz, **extra)
+        if self._command is None:
+            self._command = raw
+        else:
+            cont = [i for i in range(cmds.COMMAND_DIM) if i not in cmds.DISCRETE_DIMS]
+            self._command = self._command.copy()
+            self._command[cont] += self.smoothing * (raw[cont] - self._command[cont])
+            self._command[list(cmds.DISCRETE_DIMS)] = raw[list(cmds.DISCRETE_DIMS)]
+        return self._command.copy()
 
     def plan(self, task: Task, priv: dict) -> tuple[float, float, float, dict]:
         raise NotImplementedError
