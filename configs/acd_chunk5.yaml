@@ -14,7 +14,7 @@ train:
   data: data/quard
   epochs: 30
   batch_size: 1024
-  lr: 3.0e-4
+  lr: 1.0e-3
   weight_decay: 1.0e-4
   window_stride: 2
   max_minutes: 6.0
