@@ -1,6 +1,6 @@
 # ACD tokenizer for chunks of 1 commands: 1 latent step(s) x 2 codebooks = 2 tokens per chunk.
 # K = 512 codes per codebook as in the paper; latent dim 256 (paper: 512) and 128 hidden
-# channels keep an epoch to about a minute on 2 CPU cores (see BENCHMARKS.md).
+# channels keep an epoch to 10-20 s on 2 CPU cores (see BENCHMARKS.md).
 model:
   chunk_len: 1
   latent_steps: 1
