@@ -8,6 +8,7 @@ for experts and evaluators only).
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import gymnasium as gym
@@ -47,7 +48,11 @@ class TaskGymEnv(gym.Env):
         return {"image": obs["image"], "proprio": obs["proprio"]}
 
     def _info(self, step=None) -> dict[str, Any]:
-        info: dict[str, Any] = {"instruction": self.task.instruction, "privileged": self.task.privileged()}
+        # a fresh copy every call: callers keep infos, and the layout must not change under them
+        info: dict[str, Any] = {
+            "instruction": self.task.instruction,
+            "privileged": copy.deepcopy(self.task.privileged()),
+        }
         if step is not None:
             info.update(success=step.success, failure=step.failure)
         return info
