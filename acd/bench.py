@@ -90,8 +90,9 @@ def plot(results: dict, x_by_chunk: dict, path: Path, examples: int = 3) -> None
             ax = axes[d, j]
             for k, i in enumerate(picks):
                 t = np.arange(n) + k * (n + 1)
-                ax.plot(t, x[i, :, d], "k-", lw=1)
-                ax.plot(t, rec[i, :, d], "C1--", lw=1)
+                ax.plot(t, x[i, :, d], "k-", lw=1, marker="o", ms=2)
+                ax.plot(t, rec[i, :, d], "C1--", lw=1, marker="x", ms=3)
+            ax.set_ylim(-1.1, 1.1)  # the whole normalised range, so errors show at their true size
             ax.set_yticks([])
             ax.set_xticks([])
             if j == 0:
