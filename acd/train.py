@@ -27,12 +27,13 @@ from acd.data import dataset_episodes, split_episodes, synthetic_episodes, windo
 from acd.metrics import reconstruction_metrics
 from acd.model import ACDConfig, ACDModel
 from acd.tokenizer import ACDTokenizer
+from locomotion.config import RunCfg
 from locomotion.io import atomic_torch_save, training_cli
 
 
 @dataclass
-class ACDTrainCfg:
-    data: str = "data/quard"
+class ACDTrainCfg(RunCfg):
+    experiment: str = "acd_chunk10"
     synthetic_episodes: int = 0
     epochs: int = 50
     batch_size: int = 1024
@@ -40,13 +41,6 @@ class ACDTrainCfg:
     weight_decay: float = 1e-4
     val_fraction: float = 0.15
     window_stride: int = 1
-    seed: int = 0
-    max_minutes: float = 30.0
-    log_root: str = "runs"
-    experiment: str = "acd_chunk10"
-    export: str = ""
-    device: str = "cpu"
-    torch_threads: int = 2
 
 
 @dataclass

@@ -19,6 +19,20 @@ import yaml
 T = TypeVar("T")
 
 
+@dataclasses.dataclass
+class RunCfg:
+    """Run bookkeeping shared by the supervised training stages (ACD, VLA)."""
+
+    data: str = "data/quard"
+    seed: int = 0
+    max_minutes: float = 30.0
+    log_root: str = "runs"
+    experiment: str = "run"
+    export: str = ""
+    device: str = "cpu"
+    torch_threads: int = 2
+
+
 class ConfigError(ValueError):
     """A configuration file or override is malformed (unknown key, wrong type, bad value)."""
 

@@ -26,6 +26,7 @@ from tqdm import tqdm
 
 from acd.data import split_episodes
 from locomotion import commands as cmds
+from locomotion.config import RunCfg
 from locomotion.io import atomic_torch_save, training_cli
 from tasks.dataset import load_manifest
 from vla.data import PlannerData
@@ -35,8 +36,9 @@ from vla.text import make_text_encoder
 
 
 @dataclass
-class VLATrainCfg:
-    data: str = "data/quard"
+class VLATrainCfg(RunCfg):
+    experiment: str = "vla_quart-online-10"
+    max_minutes: float = 45.0
     steps: int = 3000
     batch_size: int = 64
     lr: float = 5e-4
@@ -45,13 +47,6 @@ class VLATrainCfg:
     val_fraction: float = 0.15
     eval_every: int = 250
     augment: bool = True
-    seed: int = 0
-    max_minutes: float = 45.0
-    log_root: str = "runs"
-    experiment: str = "vla_quart-online-10"
-    export: str = ""
-    device: str = "cpu"
-    torch_threads: int = 2
 
 
 @dataclass
