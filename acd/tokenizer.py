@@ -7,6 +7,7 @@ chunks = tok.decode(tokens)                # -> [B, 10, 12] physical units, disc
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import asdict
 from pathlib import Path
 
@@ -90,11 +91,23 @@ class ACDTokenizer:
         return self.decode(self.encode(chunks))
 
     # ---- files
-    def save(self, path: str | Path, half: bool = True, info: dict | None = None) -> None:
-        state = {
+    def _stored_state(self, half: bool = True) -> dict[str, torch.Tensor]:
+        """The weights as a file stores them (codebooks stay float32: they are compared by distance)."""
+        return {
             k: (v.half() if half and v.is_floating_point() and "rvq" not in k else v).cpu().clone()
             for k, v in self.model.state_dict().items()
         }
+
+    def fingerprint(self) -> str:
+        """A short hash of the stored weights: a planner trained on other tokens can be told apart."""
+        digest = hashlib.sha256()
+        for k, v in sorted(self._stored_state().items()):
+            digest.update(k.encode())
+            digest.update(v.detach().reshape(-1).numpy().tobytes())
+        return digest.hexdigest()[:16]
+
+    def save(self, path: str | Path, half: bool = True, info: dict | None = None) -> None:
+        state = self._stored_state(half)
         blob = {"format": ACD_FORMAT, "config": asdict(self.cfg), "state_dict": state, "info": info or {}}
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)

@@ -5,9 +5,9 @@
 Windows come from the successful episodes of `train.data` (a `tasks.collect` dataset),
 split 85/15 by episode; with `train.synthetic_episodes > 0` and no dataset, synthetic
 expert-like sequences are used instead (tests, quick preset). Loss = reconstruction MSE
-(normalised units) + commitment; AdamW. TensorBoard: losses, validation MAE, codebook
-usage and perplexity per codebook. Checkpoints every epoch (atomic), `--resume`; the
-best-validation model is exported to `train.export`.
+(normalised units) + commitment; AdamW with cosine decay by epoch. TensorBoard: losses,
+lr, validation MAE, codebook usage and perplexity per codebook. Checkpoints every epoch
+(atomic), `--resume`; the best-validation model is exported to `train.export`.
 """
 
 from __future__ import annotations
@@ -41,6 +41,13 @@ class ACDTrainCfg(RunCfg):
     weight_decay: float = 1e-4
     val_fraction: float = 0.15
     window_stride: int = 1
+    min_lr_ratio: float = 0.05  # cosine decay over `epochs` to lr * min_lr_ratio
+
+
+def lr_at_epoch(epoch: int, tc: ACDTrainCfg) -> float:
+    """Cosine decay by epoch: a function of the epoch alone, so `--resume` keeps the schedule."""
+    progress = min(1.0, epoch / max(1, tc.epochs - 1))
+    return tc.lr * (tc.min_lr_ratio + (1 - tc.min_lr_ratio) * 0.5 * (1 + math.cos(math.pi * progress)))
 
 
 @dataclass
@@ -123,6 +130,9 @@ def train(cfg: ACDRunConfig, resume: bool = False) -> Path:
         if elapsed0 + time.time() - t0 > tc.max_minutes * 60:
             print("time budget reached")
             break
+        for group in opt.param_groups:
+            group["lr"] = lr_at_epoch(epoch, tc)
+        writer.add_scalar("train/lr", opt.param_groups[0]["lr"], epoch)
         perm = torch.randperm(len(train_x), generator=gen).to(device)
         bar = tqdm(range(steps_per_epoch), desc=f"epoch {epoch}", leave=False)
         for b in bar:

@@ -12,11 +12,11 @@ model:
   codebook_size: 512
 train:
   data: data/quard
-  epochs: 30
+  epochs: 60
   batch_size: 1024
   lr: 1.0e-3
   weight_decay: 1.0e-4
   window_stride: 2
-  max_minutes: 6.0
+  max_minutes: 15.0
   experiment: acd_chunk1
   export: acd/assets/acd_chunk1.pt

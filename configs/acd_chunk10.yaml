@@ -12,11 +12,11 @@ model:
   codebook_size: 512
 train:
   data: data/quard
-  epochs: 60
+  epochs: 85
   batch_size: 1024
   lr: 1.0e-3
   weight_decay: 1.0e-4
   window_stride: 2
-  max_minutes: 14.0
+  max_minutes: 40.0
   experiment: acd_chunk10
   export: acd/assets/acd_chunk10.pt

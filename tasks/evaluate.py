@@ -2,11 +2,15 @@
 
     python -m tasks.evaluate --planner expert --tasks all --split all --episodes 50 --json
     python -m tasks.evaluate --planner quart-online-10 --latency fuyu-8b --episodes 5
+    python -m tasks.evaluate --planner quart,quart-online-10 --latency fuyu-8b   # side by side
 
 The walker runs at 50 Hz; the planner is queried asynchronously (`tasks.loop`): an answer
 to a query issued at simulated time t arrives at t + L. `--hold last|stop` sets what
 the robot does once a chunk runs out. Evaluation seeds are disjoint from the collection
-seeds (`--seed`, default 100000). Results (JSON + Markdown table) go to `--out`.
+seeds (`--seed`, default 100000). Results (JSON + Markdown table) go to `--out`; with a
+comma list of planners each is evaluated on the same episodes and a comparison table
+(the paper's Table II: success per split and the effective command rate, one row per
+planner) is printed and saved as `compare_<latency>.md`.
 """
 
 from __future__ import annotations
@@ -164,6 +168,22 @@ def markdown_table(summary: dict[str, Any]) -> str:
     )
 
 
+def comparison_table(summaries: list[dict[str, Any]]) -> str:
+    """One row per planner: average success per split, command rate, mean query latency."""
+    splits = sorted({s for summary in summaries for s in summary["average"]})
+    head = (
+        "| planner | latency | " + " | ".join(splits) + " | command rate (Hz) | query latency (s) |\n"
+        "|---|---|" + "---|" * (len(splits) + 2) + "\n"
+    )
+    rows = "".join(
+        f"| {s['planner']} | {s['latency']} | "
+        + " | ".join(f"{s['average'][sp]:.2f}" if sp in s["average"] else "-" for sp in splits)
+        + f" | {s['command_rate_hz']:.1f} | {s.get('query_latency_s', 0.0):.3f} |\n"
+        for s in summaries
+    )
+    return head + rows
+
+
 def evaluate(
     planner: str,
     tasks: list[str],
@@ -240,7 +260,7 @@ def log_tensorboard(summary: dict[str, Any], logdir: Path) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--planner", default="expert", help=f"one of {PLANNERS}")
+    parser.add_argument("--planner", default="expert", help=f"one of {PLANNERS}, or a comma list to compare")
     parser.add_argument("--tasks", default="all")
     parser.add_argument("--split", default="seen", help="seen | unseen_visual | unseen_language | all | a,b")
     parser.add_argument("--episodes", type=int, default=5, help="per task and split")
@@ -261,8 +281,27 @@ def main(argv: list[str] | None = None) -> None:
 
     tasks = parse_list(args.tasks, list(TASKS), "task(s)")
     splits = parse_list(args.split, SPLITS, "split(s)")
-    summary = evaluate(
-        args.planner,
+    planners = [p.strip() for p in args.planner.split(",") if p.strip()]
+    if not planners:
+        raise SystemExit(f"--planner: name at least one of {PLANNERS}")
+    for name in planners:  # every name and checkpoint is checked before any simulation
+        build_planner(name)
+    summaries = [run_one(name, tasks, splits, args) for name in planners]
+    if len(summaries) == 1:
+        print(json.dumps(summaries[0]) if args.json else markdown_table(summaries[0]))
+        return
+    table = comparison_table(summaries)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / f"compare_{args.latency}.md").write_text(table)
+    if args.json:
+        print(json.dumps({"planners": {s["planner"]: s for s in summaries}}))
+    else:
+        print("\n\n".join(markdown_table(s) for s in summaries) + "\n\n" + table)
+
+
+def run_one(planner: str, tasks: list[str], splits: list[str], args: argparse.Namespace) -> dict[str, Any]:
+    return evaluate(
+        planner,
         tasks,
         splits,
         args.episodes,
@@ -278,7 +317,6 @@ def main(argv: list[str] | None = None) -> None:
         args.out,
         progress=not args.json,
     )
-    print(json.dumps(summary) if args.json else markdown_table(summary))
 
 
 if __name__ == "__main__":

@@ -135,3 +135,28 @@ def test_main_job_runs_end_to_end_on_one_episode(tmp_path):
     summary = json.loads(res.stdout.strip().splitlines()[-1])
     assert summary["total_episodes"] == 1 and "go_to" in summary["success"]
     assert (tmp_path / "expert_none.md").exists()
+
+
+def test_comparison_table_has_one_row_per_planner():
+    from tasks.evaluate import comparison_table, summarize
+
+    def run(task, split, success, rate):
+        return {
+            "task": task,
+            "split": split,
+            "success": success,
+            "failure": None if success else "timeout",
+            "command_rate_hz": rate,
+            "queries": 3,
+        }
+
+    fast = summarize([run("go_to", "seen", True, 50.0), run("go_to", "unseen_visual", True, 50.0)], "fast", "p")
+    slow = summarize([run("go_to", "seen", False, 2.0)], "slow", "p")
+    table = comparison_table([fast, slow]).splitlines()
+    assert table[0].startswith("| planner | latency | seen | unseen_visual |")
+    assert table[2].startswith("| fast | p | 1.00 | 1.00 | 50.0 |")
+    assert table[3].startswith("| slow | p | 0.00 | - | 2.0 |")
+    from tasks.evaluate import main
+
+    with pytest.raises(SystemExit, match="at least one"):
+        main(["--planner", ",", "--tasks", "go_to"])

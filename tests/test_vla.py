@@ -105,6 +105,27 @@ def test_wrong_variant_or_corrupt_checkpoint_is_clear_error(tmp_path):
         load_planner(tmp_path / "missing.pt")
 
 
+def test_planner_trained_on_other_tokens_is_clear_error(tmp_path):
+    """Same shapes, different token meaning (e.g. a retrained tokenizer): refuse to load."""
+
+    class OtherVocab(BinVocab):
+        def fingerprint(self) -> str:
+            return "bins-128"
+
+    vocab = BinVocab()
+    model = VLAModel(VLAConfig(variant="quart", **TINY), vocab.vocab_size, vocab.tokens_per_query)
+    save_planner(tmp_path / "same.pt", model, vocab=vocab)
+    assert load_planner(tmp_path / "same.pt").name == "quart"
+    save_planner(tmp_path / "other.pt", model, vocab=OtherVocab())
+    with pytest.raises(PlannerError, match="trained on action tokens 'bins-128'"):
+        load_planner(tmp_path / "other.pt")
+    tok = tiny_acd_vocab().tok
+    assert tok.fingerprint() == ACDTokenizer(tok.model).fingerprint()
+    with torch.no_grad():
+        next(tok.model.parameters()).add_(1.0)
+    assert tok.fingerprint() != tiny_acd_vocab().tok.fingerprint()
+
+
 def make_fake_dataset(root, n=4):
     for seed in range(n):
         path = fake_episode(root, "go_to", seed, steps=40)

@@ -30,6 +30,10 @@ class _Vocab:
     def allowed_range(self, position: int) -> tuple[int, int]:
         raise NotImplementedError
 
+    def fingerprint(self) -> str:
+        """Identifies the token meaning; a planner is only valid with the vocabulary it was trained on."""
+        raise NotImplementedError
+
     def check(self, ids: torch.Tensor) -> None:
         """Shape and per-position range of an answer; a bad id is a clear error."""
         if ids.ndim != 2 or ids.shape[1] != self.tokens_per_query:
@@ -54,6 +58,9 @@ class BinVocab(_Vocab):
 
     def allowed_range(self, position: int) -> tuple[int, int]:
         return position * self.num_bins, (position + 1) * self.num_bins
+
+    def fingerprint(self) -> str:
+        return f"bins-{self.num_bins}"
 
     def encode(self, chunks: torch.Tensor) -> torch.Tensor:
         """[B, 1, 12] physical -> [B, 12] ids."""
@@ -82,6 +89,9 @@ class ACDVocab(_Vocab):
         self.tokens_per_query = tokenizer.tokens_per_chunk
         self.vocab_size = self.K * self.nq
         self.bos_id = self.vocab_size
+
+    def fingerprint(self) -> str:
+        return f"acd-{self.tok.fingerprint()}"
 
     def allowed_range(self, position: int) -> tuple[int, int]:
         q = position % self.nq

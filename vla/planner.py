@@ -38,7 +38,7 @@ def build(cfg: VLAConfig, tokenizer_source=None):
     return VLAModel(cfg, vocab.vocab_size, vocab.tokens_per_query), vocab
 
 
-def save_planner(path: Path, model: VLAModel, info: dict | None = None, half: bool = True) -> None:
+def save_planner(path: Path, model: VLAModel, info: dict | None = None, half: bool = True, vocab=None) -> None:
     state = {
         k: (v.half() if half and v.is_floating_point() else v).cpu().clone() for k, v in model.state_dict().items()
     }
@@ -48,6 +48,7 @@ def save_planner(path: Path, model: VLAModel, info: dict | None = None, half: bo
         "state_dict": state,
         "vocab_size": model.vocab_size,
         "tokens_per_query": model.tokens_per_query,
+        "vocab_fingerprint": vocab.fingerprint() if vocab is not None else None,
         "info": info or {},
     }
     path = Path(path)
@@ -117,6 +118,12 @@ def load_planner(
             f"{path}: its action vocabulary ({blob['vocab_size']} ids, {blob['tokens_per_query']} "
             f"per query) does not match the current tokenizer ({model.vocab_size}, "
             f"{model.tokens_per_query})"
+        )
+    trained_on = blob.get("vocab_fingerprint")
+    if trained_on is not None and trained_on != vocab.fingerprint():
+        raise PlannerError(
+            f"{path} was trained on action tokens {trained_on!r}, but the current tokenizer gives "
+            f"{vocab.fingerprint()!r}: retrain the planner (python -m vla.train) or restore its tokenizer"
         )
     try:
         model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in blob["state_dict"].items()})

@@ -170,7 +170,7 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
                 }
                 if metrics["command_mae"] < best:
                     best = metrics["command_mae"]
-                    save_planner(run / "planner.pt", model, info)
+                    save_planner(run / "planner.pt", model, info, vocab=vocab)
                 blob = {
                     "model": model.state_dict(),
                     "optimizer": opt.state_dict(),

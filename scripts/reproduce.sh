@@ -1,0 +1,40 @@
+#!/usr/bin/env bash
+# Full reproduction: collect -> train ACD -> train every planner -> evaluate everything.
+#
+#   bash scripts/reproduce.sh            # keeps the shipped walker
+#   WALKER=1 bash scripts/reproduce.sh   # also retrains the walker first (~80 min)
+#
+# Times are for the 2-core CPU machine of BENCHMARKS.md (about 4.5 h in all without the
+# walker). Every training step checkpoints and resumes: rerun a step with `--resume`
+# after an interruption. Trained artefacts are exported over the shipped ones in
+# locomotion/assets, acd/assets and vla/assets; `git checkout -- '*/assets'` restores them.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+EPISODES=${EPISODES:-50}
+
+if [[ "${WALKER:-0}" == "1" ]]; then
+  python -m locomotion.train --config configs/walker.yaml --export locomotion/assets/walker.pt   # ~80 min
+fi
+
+# expert demonstrations: 6 tasks x 100 seeds, seen split (~5 min)
+python -m tasks.collect --out data/quard --tasks all --splits seen --episodes 100 --workers 2 --json
+
+# ACD tokenizers (~6 + 6 + 40 min)
+for n in 1 5 10; do
+  python -m acd.train --config "configs/acd_chunk${n}.yaml"
+done
+python -m acd.bench --json
+
+# planners on one backbone (~20-30 min each at 2 threads)
+for v in quart quart-online-1 quart-online-5 quart-online-10; do
+  python -m vla.train --config "configs/vla_${v}.yaml"
+done
+python -m vla.bench --json
+
+# closed-loop evaluation with the fuyu-8b latency profile, and latency-free upper bound
+for p in expert quart quart-online-1 quart-online-5 quart-online-10; do
+  python -m tasks.evaluate --planner "$p" --split all --episodes "$EPISODES" --latency fuyu-8b --json
+done
+python -m tasks.evaluate --planner quart,quart-online-10 --split all --episodes "$EPISODES" --latency none --json
+python -m tasks.sweep --planners quart,quart-online-10 --scales 0,0.5,1,2 --tasks go_avoid --episodes 20 --json
+echo "results in results/ (JSON, Markdown, TensorBoard under results/tb, latency_sweep.png)"
