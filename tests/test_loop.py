@@ -114,12 +114,15 @@ def test_bad_evaluate_arguments_fail_before_simulating(tmp_path):
 
 @needs_walker
 def test_main_job_runs_end_to_end_on_one_episode(tmp_path):
+    """The README's main job (shipped planners, fuyu-8b latency), cut to one episode of one task."""
     cmd = [
         sys.executable,
         "-m",
         "tasks.evaluate",
         "--planner",
-        "expert",
+        "quart,quart-online-10",
+        "--latency",
+        "fuyu-8b",
         "--tasks",
         "go_to",
         "--episodes",
@@ -132,9 +135,15 @@ def test_main_job_runs_end_to_end_on_one_episode(tmp_path):
     ]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
-    summary = json.loads(res.stdout.strip().splitlines()[-1])
-    assert summary["total_episodes"] == 1 and "go_to" in summary["success"]
-    assert (tmp_path / "expert_none.md").exists()
+    out = json.loads(res.stdout.strip().splitlines()[-1])["planners"]
+    assert set(out) == {"quart", "quart-online-10"}
+    for summary in out.values():
+        assert summary["total_episodes"] == 1 and "go_to" in summary["success"]
+    # fuyu-8b: QUART waits 0.5 s for each single command; QUART-Online-10 gets 10 commands per 0.2 s
+    assert out["quart"]["query_latency_s"] == pytest.approx(0.5, abs=0.02)
+    assert out["quart-online-10"]["query_latency_s"] == pytest.approx(0.2, abs=0.02)
+    assert out["quart-online-10"]["command_rate_hz"] > 5 * out["quart"]["command_rate_hz"]
+    assert (tmp_path / "compare_fuyu-8b.md").exists() and (tmp_path / "quart-online-10_fuyu-8b.md").exists()
 
 
 def test_comparison_table_has_one_row_per_planner():

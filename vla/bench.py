@@ -5,7 +5,10 @@
 Per variant: `params`, `tokens_per_query`, `commands_per_query`, `latency_ms` (median
 wall-clock of `Planner.act_raw` over `--queries` queries after warm-up, batch 1) with
 `prefill_ms` and `per_token_ms`, `queries_per_s`, `commands_per_s`, `speedup_vs_quart`
-(commands/s over quart's) and the checkpoint's validation decoded-command MAE.
+(commands/s over quart's) and the checkpoint's validation decoded-command MAE. With the
+dataset present (`--data`, default data/quard) the shipped planners are also scored on
+the held-out episodes of training: `val_command_mae` (over each variant's whole chunk)
+and `val_first_command_mae` (the first command only: the same horizon for every variant).
 `--untrained` times freshly initialised models of the shipped configs (latency does not
 depend on the weights) when no trained planners exist yet.
 """
@@ -61,8 +64,21 @@ def bench_variant(planner: Planner, queries: int, rng: np.random.Generator) -> d
         "queries_per_s": 1.0 / latency,
         "commands_per_s": n_cmd / latency,
         "val_command_mae": val.get("command_mae"),
+        "val_command_mae_at_training": val.get("command_mae"),
         "trained": not planner.info.get("untrained", False),
     }
+
+
+def validation_scores(planner: Planner, data_root: str, max_samples: int) -> dict:
+    """Decoded-command MAE of a trained planner on the training run's held-out episodes."""
+    from vla.data import PlannerData
+    from vla.train import VLATrainCfg, episode_split, evaluate
+
+    tc = VLATrainCfg()
+    _, val_eps = episode_split(data_root, tc.val_fraction, tc.seed)
+    data = PlannerData(data_root, planner.vocab, planner.text, episodes=val_eps)
+    m = evaluate(planner.model, data, planner.vocab, planner.device, max_samples=max_samples)
+    return {"val_command_mae": m["command_mae"], "val_first_command_mae": m["first_command_mae"]}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -71,13 +87,20 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--untrained", action="store_true")
     parser.add_argument("--variants", default=",".join(VARIANTS))
+    parser.add_argument("--data", default="data/quard", help="dataset for the validation MAE (skipped if absent)")
+    parser.add_argument("--val-samples", type=int, default=2048)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
+    from pathlib import Path
+
     torch.set_num_threads(args.threads)
     rng = np.random.default_rng(0)
     out = {}
     for v in args.variants.split(","):
-        out[v] = bench_variant(make(v, args.untrained), args.queries, rng)
+        planner = make(v, args.untrained)
+        out[v] = bench_variant(planner, args.queries, rng)
+        if out[v]["trained"] and (Path(args.data) / "manifest.jsonl").exists():
+            out[v].update(validation_scores(planner, args.data, args.val_samples))
     if "quart" in out:
         for v in out:
             out[v]["speedup_vs_quart"] = out[v]["commands_per_s"] / out["quart"]["commands_per_s"]

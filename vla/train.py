@@ -65,8 +65,8 @@ def episode_split(root: str, val_fraction: float, seed: int) -> tuple[list[str],
 @torch.no_grad()
 def evaluate(model, data: PlannerData, vocab, device, max_samples: int = 1024) -> dict[str, float]:
     model.eval()
-    idx = np.arange(min(len(data), max_samples))
-    losses, correct, total, maes = [], 0, 0, []
+    idx = np.unique(np.linspace(0, len(data) - 1, min(len(data), max_samples)).astype(int))  # all tasks
+    losses, correct, total, maes, first = [], 0, 0, [], []
     allowed = [vocab.allowed_range(p) for p in range(vocab.tokens_per_query)]
     for s in range(0, len(idx), 128):
         b = data.batch(idx[s : s + 128], device)
@@ -76,12 +76,15 @@ def evaluate(model, data: PlannerData, vocab, device, max_samples: int = 1024) -
         total += b["targets"].numel()
         ids = model.generate(b["images"], b["text"], b["proprio"], allowed)
         decoded = vocab.decode(ids.cpu())
-        maes.append(np.abs(cmds.normalize(decoded.numpy()) - cmds.normalize(b["chunks"].numpy())).mean())
+        err = np.abs(cmds.normalize(decoded.numpy()) - cmds.normalize(b["chunks"].numpy()))
+        maes.append(err.mean())
+        first.append(err[:, 0].mean())
     model.train()
     return {
         "loss": float(np.mean(losses)),
         "token_accuracy": correct / max(total, 1),
         "command_mae": float(np.mean(maes)),
+        "first_command_mae": float(np.mean(first)),  # the same horizon for every variant
     }
 
 
