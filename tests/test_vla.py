@@ -153,7 +153,11 @@ def test_quick_training_and_resume(tmp_path):
         [f"train.data={tmp_path / 'ds'}", f"train.log_root={tmp_path}", "train.steps=9"],
     )
     train(cfg2, resume=True)
-    assert load_planner(run / "planner.pt").name == "quart"
+    planner = load_planner(run / "planner.pt")
+    assert planner.name == "quart"
+    val = planner.info["val"]
+    assert set(val) >= {"loss", "token_accuracy", "command_mae", "first_command_mae"}
+    assert val["first_command_mae"] == pytest.approx(val["command_mae"])  # one command per quart query
 
 
 def test_ddp_two_cpu_processes(tmp_path):
