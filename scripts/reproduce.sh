@@ -4,13 +4,16 @@
 #   bash scripts/reproduce.sh            # keeps the shipped walker
 #   WALKER=1 bash scripts/reproduce.sh   # also retrains the walker first (~80 min)
 #
-# Times are for the 2-core CPU machine of BENCHMARKS.md (about 4.5 h in all without the
-# walker). Every training step checkpoints and resumes: rerun a step with `--resume`
+# Times are estimates for the 2-core CPU machine of BENCHMARKS.md, from its per-step and
+# per-episode figures: about 6 h in all without the walker (evaluation is half of it:
+# learned planners take 3-7 s per episode under fuyu-8b, and 12-30 s without latency,
+# where they are re-queried at every 50 Hz step). Every training step checkpoints and resumes: rerun a step with `--resume`
 # after an interruption. Trained artefacts are exported over the shipped ones in
 # locomotion/assets, acd/assets and vla/assets; `git checkout -- '*/assets'` restores them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-EPISODES=${EPISODES:-50}
+EPISODES=${EPISODES:-50}            # per task and split, with the fuyu-8b profile
+NONE_EPISODES=${NONE_EPISODES:-10}  # per task and split, without latency
 
 if [[ "${WALKER:-0}" == "1" ]]; then
   python -m locomotion.train --config configs/walker.yaml --export locomotion/assets/walker.pt   # ~80 min
@@ -25,16 +28,19 @@ for n in 1 5 10; do
 done
 python -m acd.bench --json
 
-# planners on one backbone (~20-30 min each at 2 threads)
+# planners on one backbone (~20-25 min each at 2 threads, 3000 steps)
 for v in quart quart-online-1 quart-online-5 quart-online-10; do
   python -m vla.train --config "configs/vla_${v}.yaml"
 done
 python -m vla.bench --json
 
-# closed-loop evaluation with the fuyu-8b latency profile, and latency-free upper bound
+# closed-loop evaluation with the fuyu-8b latency profile (~2.5 h), the latency-free upper
+# bound (~1 h) and the latency sweeps (~15 min)
 for p in expert quart quart-online-1 quart-online-5 quart-online-10; do
   python -m tasks.evaluate --planner "$p" --split all --episodes "$EPISODES" --latency fuyu-8b --json
 done
-python -m tasks.evaluate --planner quart,quart-online-10 --split all --episodes "$EPISODES" --latency none --json
-python -m tasks.sweep --planners quart,quart-online-10 --scales 0,0.5,1,2 --tasks go_avoid --episodes 20 --json
+python -m tasks.evaluate --planner quart,quart-online-10 --split all --episodes "$NONE_EPISODES" --latency none --json
+for t in crawl go_avoid; do
+  python -m tasks.sweep --planners quart,quart-online-10 --scales 0,0.5,1,2 --tasks "$t" --episodes 10 --out "results/sweep_$t" --json
+done
 echo "results in results/ (JSON, Markdown, TensorBoard under results/tb, latency_sweep.png)"
