@@ -182,3 +182,19 @@ def test_ddp_two_cpu_processes(tmp_path):
     res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-3000:]
     assert (tmp_path / "vla_quick" / "planner.pt").exists()
+
+
+def test_hidden_command_does_not_reach_the_planner():
+    """proprio_command=False: the executed command (last 12 proprio dims) cannot change the answer."""
+    torch.manual_seed(0)
+    vocab = BinVocab()
+    model = VLAModel(VLAConfig(variant="quart", proprio_command=False, **TINY), vocab.vocab_size, 12).eval()
+    images = torch.randint(0, 255, (2, 64, 64, 3), dtype=torch.uint8)
+    text = torch.randn(2, 384)
+    proprio = torch.randn(2, 23)
+    other = proprio.clone()
+    other[:, -cmds.COMMAND_DIM :] += 5.0
+    with torch.no_grad():
+        assert torch.equal(model.prefix(images, text, proprio), model.prefix(images, text, other))
+        other[:, 0] += 5.0  # the rest of proprioception still counts
+        assert not torch.equal(model.prefix(images, text, proprio), model.prefix(images, text, other))

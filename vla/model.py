@@ -16,6 +16,8 @@ import torch
 from torch import nn
 from transformers import DynamicCache, LlamaConfig, LlamaModel
 
+from locomotion.commands import COMMAND_DIM
+
 VARIANTS = ("quart", "quart-online-1", "quart-online-5", "quart-online-10")
 
 
@@ -31,6 +33,9 @@ class VLAConfig:
     text_encoder: str = "minilm"
     text_dim: int = 384
     proprio_dim: int = 23
+    # False hides the executed command (the last 12 proprio entries) from the planner: it
+    # can then not copy the command it is already executing and has to read the image.
+    proprio_command: bool = True
     dropout: float = 0.0
 
     def __post_init__(self) -> None:
@@ -100,6 +105,8 @@ class VLAModel(nn.Module):
         self.head = nn.Linear(h, vocab_size)
 
     def prefix(self, images: torch.Tensor, text_emb: torch.Tensor, proprio: torch.Tensor) -> torch.Tensor:
+        if not self.cfg.proprio_command:
+            proprio = torch.cat([proprio[:, :-COMMAND_DIM], torch.zeros_like(proprio[:, -COMMAND_DIM:])], dim=1)
         return torch.cat(
             [self.text_proj(text_emb)[:, None], self.proprio_proj(proprio)[:, None], self.image(images)], dim=1
         )
