@@ -35,17 +35,29 @@ PLANNERS = ("expert", "quart", "quart-online-1", "quart-online-5", "quart-online
 _W: dict[str, Any] = {}
 
 
+def planner_label(name: str) -> str:
+    """A file-name-safe label: the name itself, or `<run folder>-<file stem>` for a .pt path."""
+    return f"{Path(name).parent.name}-{Path(name).stem}" if name.endswith(".pt") else name
+
+
 def build_planner(name: str, device: str = "cpu"):
-    """The planner object; learned planners come from `vla` (a missing checkpoint is an error)."""
-    if name not in PLANNERS:
-        raise SystemExit(f"unknown planner {name!r}; choose from {PLANNERS}")
+    """The planner object: a name from PLANNERS or a planner checkpoint file (`*.pt`, e.g. a
+    training run's). Learned planners come from `vla`; a missing or bad checkpoint is an error."""
+    is_file = name.endswith(".pt")
+    if name not in PLANNERS and not is_file:
+        raise SystemExit(f"unknown planner {name!r}; choose from {PLANNERS} or give a planner .pt file")
     if name == "expert":
         return ExpertPlanner()
     try:
         from vla import load_planner
     except ImportError as exc:
         raise SystemExit(f"planner {name!r} needs the vla package, which is not available: {exc}") from exc
-    return load_planner(name, device=device)
+    from vla.planner import PlannerError
+
+    try:
+        return load_planner(Path(name) if is_file else name, device=device)
+    except PlannerError as exc:
+        raise SystemExit(str(exc)) from exc
 
 
 def load_instructions(path: Path) -> list[dict[str, Any]]:
@@ -209,7 +221,7 @@ def evaluate(
         raise SystemExit(str(exc)) from exc
     build_planner(planner)  # a missing checkpoint fails here, not in a worker
     jobs = []
-    video_dir = str(out / "videos" / f"{planner}_{latency}")
+    video_dir = str(out / "videos" / f"{planner_label(planner)}_{latency}")
     if instructions is not None:
         for item in load_instructions(instructions):
             for i in range(episodes):
@@ -238,7 +250,7 @@ def evaluate(
     summary["query_latency_s"] = float(np.mean([r["mean_latency_s"] for r in results])) if results else 0.0
     if save:
         out.mkdir(parents=True, exist_ok=True)
-        stem = f"{planner}_{latency}" + (f"_x{latency_scale:g}" if latency_scale != 1.0 else "")
+        stem = f"{planner_label(planner)}_{latency}" + (f"_x{latency_scale:g}" if latency_scale != 1.0 else "")
         (out / f"{stem}.json").write_text(json.dumps({**summary, "runs": results}, indent=1))
         (out / f"{stem}.md").write_text(markdown_table(summary))
         log_tensorboard(summary, out / "tb" / stem)
@@ -260,7 +272,9 @@ def log_tensorboard(summary: dict[str, Any], logdir: Path) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--planner", default="expert", help=f"one of {PLANNERS}, or a comma list to compare")
+    parser.add_argument(
+        "--planner", default="expert", help=f"one of {PLANNERS} or a planner .pt file; a comma list compares"
+    )
     parser.add_argument("--tasks", default="all")
     parser.add_argument("--split", default="seen", help="seen | unseen_visual | unseen_language | all | a,b")
     parser.add_argument("--episodes", type=int, default=5, help="per task and split")

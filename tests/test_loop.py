@@ -106,6 +106,8 @@ def test_bad_evaluate_arguments_fail_before_simulating(tmp_path):
 
     with pytest.raises(SystemExit, match="unknown planner"):
         main(["--planner", "gpt", "--out", str(tmp_path)])
+    with pytest.raises(SystemExit, match="missing.pt"):
+        main(["--planner", str(tmp_path / "missing.pt"), "--out", str(tmp_path)])
     with pytest.raises(SystemExit, match="unknown task"):
         main(["--tasks", "fly", "--out", str(tmp_path)])
     with pytest.raises(SystemExit):
@@ -169,3 +171,17 @@ def test_comparison_table_has_one_row_per_planner():
 
     with pytest.raises(SystemExit, match="at least one"):
         main(["--planner", ",", "--tasks", "go_to"])
+
+
+def test_planner_checkpoint_file_is_a_planner(tmp_path):
+    from tasks.evaluate import build_planner, planner_label
+    from vla.actions import BinVocab
+    from vla.model import VLAConfig, VLAModel
+    from vla.planner import save_planner
+
+    vocab = BinVocab()
+    cfg = VLAConfig(variant="quart", hidden=32, layers=1, heads=2, mlp=64, text_encoder="hashing")
+    save_planner(tmp_path / "run" / "planner.pt", VLAModel(cfg, vocab.vocab_size, 12), vocab=vocab)
+    assert build_planner(str(tmp_path / "run" / "planner.pt")).name == "quart"
+    assert planner_label(str(tmp_path / "run" / "planner.pt")) == "run-planner"
+    assert planner_label("quart") == "quart"

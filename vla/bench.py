@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -91,7 +92,6 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--val-samples", type=int, default=2048)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
-    from pathlib import Path
 
     torch.set_num_threads(args.threads)
     rng = np.random.default_rng(0)
