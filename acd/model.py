@@ -130,3 +130,12 @@ class ACDModel(nn.Module):
 
     def tokens_to_indices(self, tokens: torch.Tensor) -> torch.Tensor:
         return tokens.reshape(tokens.shape[0], self.cfg.latent_steps, self.cfg.num_quantizers)
+
+    def lookup(self, indices: torch.Tensor) -> torch.Tensor:
+        """[B, C, N_q] indices -> [B, C, D] quantised latents: the sum of each codebook's code.
+
+        The same as `ResidualVQ.get_output_from_indices` for this configuration (no
+        projections; a test checks it) at a fraction of its per-call overhead, which
+        matters on the planner's latency path. Reads the live codebooks, never a copy.
+        """
+        return sum(layer.codebook[indices[..., q]] for q, layer in enumerate(self.rvq.layers))

@@ -79,11 +79,11 @@ class ACDTokenizer:
         t = t.long()
         if t.ndim != 2 or t.shape[1] != self.tokens_per_chunk:
             raise ValueError(f"tokens must have shape [B, {self.tokens_per_chunk}], got {tuple(t.shape)}")
-        if t.numel() and (int(t.min()) < 0 or int(t.max()) >= self.codebook_size):
+        if bool(((t < 0) | (t >= self.codebook_size)).any()):
             raise ValueError(
                 f"token ids must be in [0, {self.codebook_size}); got range [{int(t.min())}, {int(t.max())}]"
             )
-        zq = self.model.rvq.get_output_from_indices(self.model.tokens_to_indices(t))
+        zq = self.model.lookup(self.model.tokens_to_indices(t))
         x = self.denormalize(self.model.decode_latent(zq))
         return torch.as_tensor(cmds.snap_discrete(x.cpu().numpy()), dtype=torch.float32, device=self.device)
 

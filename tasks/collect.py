@@ -1,12 +1,19 @@
 """Collect expert episodes into a dataset (see `tasks.dataset` for the format).
 
     python -m tasks.collect --out data/quard --tasks all --splits seen --episodes 100 [--workers 2]
-                            [--image-size 64] [--image-every 5] [--video 2]
+                            [--image-size 64] [--image-every 5] [--video 2] [--noise 1.0 --seed-base 1000]
 
 Episodes run in worker processes (both cores by default), each written atomically; a
 re-run with the same arguments resumes: finished (task, split, seed) triples are skipped,
 never duplicated. Only successful episodes go under ``episodes/``; failures go under
 ``failed/`` for analysis. Seeds are ``seed_base + i`` per task and split.
+
+``--noise S`` collects DART-style recovery data: the robot executes the expert's command
+plus correlated velocity noise (`tasks.experts.CommandNoise`; each episode draws its
+scale uniformly from [0, S]) while the
+episode records the expert's clean command as ``commands`` (the executed one as
+``executed``, and the planner-visible proprioception holds the executed one). Use a
+separate ``--seed-base`` for noisy episodes so that they add to a clean dataset.
 """
 
 from __future__ import annotations
@@ -36,7 +43,7 @@ def parse_list(value: str, allowed: tuple[str, ...] | list[str], what: str) -> l
     return items
 
 
-def _init_worker(walker: str | None, image_size: int) -> None:
+def _init_worker(walker: str | None, image_size: int, noise: float = 0.0) -> None:
     import torch
 
     from locomotion import load_walker
@@ -44,6 +51,7 @@ def _init_worker(walker: str | None, image_size: int) -> None:
     torch.set_num_threads(1)
     _WORKER["walker"] = load_walker(walker)
     _WORKER["image_size"] = image_size
+    _WORKER["noise"] = noise
 
 
 def collect_one(job: tuple[str, str, int, int, str, bool]) -> dict:
@@ -51,13 +59,17 @@ def collect_one(job: tuple[str, str, int, int, str, bool]) -> dict:
     task = make_task(task_name, split, seed, image_size=_WORKER["image_size"], walker=_WORKER["walker"])
     recorder = VideoRecorder() if video else None
     t0 = time.time()
-    res = run_episode(task, ExpertPlanner(), seed, image_every=image_every, on_step=recorder)
+    expert = ExpertPlanner(noise=_WORKER["noise"])
+    res = run_episode(task, expert, seed, image_every=image_every, on_step=recorder)
     rec = res.record
-    commands = np.array(rec["commands"], dtype=np.float32)
+    # the label is the expert's clean command, clipped into range as the walker would
+    labels = cmds.snap_discrete(np.clip(np.array(expert.labels), cmds.COMMAND_LOW, cmds.COMMAND_HIGH))
+    commands = labels.astype(np.float32)
     if res.success:
         commands[-1, cmds.IDX["terminate"]] = 1.0  # the planner's stop signal
     arrays = {
         "commands": commands,
+        "executed": np.array(rec["commands"], dtype=np.float32),
         "proprio": np.array(rec["proprio"], dtype=np.float32),
         "position": np.array(rec["position"], dtype=np.float32),
         "yaw": np.array(rec["yaw"], dtype=np.float32),
@@ -75,6 +87,8 @@ def collect_one(job: tuple[str, str, int, int, str, bool]) -> dict:
         "sim_time": res.sim_time,
         "image_every": image_every,
         "image_size": _WORKER["image_size"],
+        "noise": _WORKER["noise"],
+        "noise_scale": expert.noise.scale,  # this episode's draw from [0, noise]
         "version": FORMAT_VERSION,
     }
     path = episode_path(Path(out), task_name, split, seed, res.success)
@@ -103,6 +117,7 @@ def collect(
     walker: str | None = None,
     video: int = 0,
     progress: bool = True,
+    noise: float = 0.0,
 ) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     done = {(e["task"], e["split"], e["seed"]) for e in load_manifest(out)}
@@ -122,7 +137,7 @@ def collect(
         jobs,
         workers,
         _init_worker,
-        (walker, image_size),
+        (walker, image_size, noise),
         desc="collect",
         progress=progress,
         postfix=lambda rs: f"success={sum(r['success'] for r in rs)}/{len(rs)}",
@@ -153,8 +168,13 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed-base", type=int, default=0)
     parser.add_argument("--walker", default=None)
     parser.add_argument("--video", type=int, default=0, help="write mp4s of the first K episodes per task/split")
+    parser.add_argument(
+        "--noise", type=float, default=0.0, help="DART-style command noise scale (0 = clean expert)"
+    )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
+    if args.noise < 0:
+        raise SystemExit("--noise must be >= 0")
     tasks = parse_list(args.tasks, list(TASKS), "task(s)")
     splits = parse_list(args.splits, SPLITS, "split(s)")
     stats = collect(
@@ -169,6 +189,7 @@ def main(argv: list[str] | None = None) -> None:
         args.walker,
         args.video,
         progress=not args.json,
+        noise=args.noise,
     )
     print(json.dumps(stats) if args.json else "\n".join(f"{k:>18}: {v}" for k, v in stats.items()))
 

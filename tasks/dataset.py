@@ -4,7 +4,9 @@ Format (version 1): a dataset directory holds ``manifest.jsonl`` (one JSON line 
 episode) and ``episodes/<task>/<split>/<seed>.npz`` for successful expert episodes
 (``failed/...`` for failures, kept apart for analysis). Each npz holds
 
-- ``commands`` (T, 12) float32, the clipped command executed at each 50 Hz step,
+- ``commands`` (T, 12) float32, the expert's (clipped) command at each 50 Hz step: the
+  label. For a clean expert it is the executed command; with ``--noise`` (DART-style
+  collection) the robot executed ``executed`` (T, 12) = label + noise instead,
 - ``proprio`` (T, PROPRIO_DIM) float32, the planner-visible proprioception before each step,
 - ``position`` (T, 3), ``yaw`` (T,) float32, privileged robot pose after each step,
 - ``images`` (K, H, W, 3) uint8 egocentric frames every ``image_every`` steps and
@@ -141,6 +143,15 @@ class ChunkDataset:
 
     def __len__(self) -> int:
         return len(self.index)
+
+    def extend(self, other: ChunkDataset) -> None:
+        """Append another dataset's episodes (e.g. a second root with DART data); same chunk length."""
+        if other.chunk_len != self.chunk_len or other.commands_only != self.commands_only:
+            raise ValueError("can only extend with a dataset of the same chunk length and kind")
+        offset = np.array([len(self.episodes), 0, 0], dtype=np.int64)
+        self.entries = self.entries + other.entries
+        self.episodes = self.episodes + other.episodes
+        self.index = np.concatenate([self.index, other.index + offset])
 
     def chunk(self, episode: int, step: int) -> np.ndarray:
         cmds = self.episodes[episode].commands

@@ -231,6 +231,39 @@ class GoAvoidExpert(Expert):
         return True
 
 
+class CommandNoise:
+    """Temporally correlated noise on the executed velocity commands (DART-style data collection).
+
+    Why: an expert that never leaves its nominal path teaches a planner nothing about
+    getting back onto it, and a learned planner always drifts off it. Executing the
+    expert's command plus this noise makes the robot wander; the recorded label stays the
+    expert's clean command, so the data shows how to recover (Laskey et al., DART, 2017).
+    An Ornstein-Uhlenbeck process per velocity dim (stationary std `scale * SIGMA`,
+    correlation time `TAU_S`), seeded per episode.
+    """
+
+    DIMS = (cmds.IDX["vx"], cmds.IDX["vy"], cmds.IDX["wz"])
+    SIGMA = np.array([0.15, 0.10, 0.35])  # m/s, m/s, rad/s at scale 1
+    TAU_S = 0.6
+
+    def __init__(self, scale: float, seed: int, dt: float = 0.02) -> None:
+        if scale < 0:
+            raise ValueError(f"noise scale must be >= 0, got {scale}")
+        self.scale = scale
+        self.rng = np.random.default_rng([seed, 0xDA27])
+        self.decay = float(np.exp(-dt / self.TAU_S))
+        self.state = self.rng.normal(size=3) * self.SIGMA * scale
+
+    def __call__(self, command: np.ndarray) -> np.ndarray:
+        if self.scale == 0:
+            return command
+        kick = self.rng.normal(size=3) * self.SIGMA * self.scale * np.sqrt(1 - self.decay**2)
+        self.state = self.decay * self.state + kick
+        out = command.copy()
+        out[list(self.DIMS)] += self.state
+        return out
+
+
 EXPERTS: dict[str, type[Expert]] = {
     "go_to": GoToExpert,
     "distinguish": DistinguishExpert,

@@ -171,18 +171,33 @@ def run_episode(
 
 
 class ExpertPlanner:
-    """The scripted expert behind the planner interface: one command per query, no latency."""
+    """The scripted expert behind the planner interface: one command per query, no latency.
+
+    With `noise` > 0 the executed command is the expert's plus `CommandNoise` (DART-style
+    recovery data) whose scale each episode draws uniformly from [0, noise] (seeded by the
+    episode), so the data spans clean to strongly perturbed runs; `labels` keeps the
+    expert's clean commands, one per query, which is what a dataset records as the target.
+    """
 
     name = "expert"
 
-    def __init__(self) -> None:
-        from tasks.experts import make_expert
+    def __init__(self, noise: float = 0.0) -> None:
+        from tasks.experts import CommandNoise, make_expert
 
         self._make = make_expert
+        self._noise_cls = CommandNoise
+        self.noise_scale = noise
         self.expert = None
+        self.noise = None
+        self.labels: list[np.ndarray] = []
 
     def reset(self, task: Task) -> None:
         self.expert = self._make(task.name)
+        draw = float(np.random.default_rng([task.seed, 0x5CA1E]).uniform()) if self.noise_scale else 0.0
+        self.noise = self._noise_cls(self.noise_scale * draw, task.seed)
+        self.labels = []
 
     def act(self, obs, task):
-        return self.expert.act(task)[None, :], {"tokens": 0, "wall_time_s": 0.0}
+        label = self.expert.act(task)
+        self.labels.append(label)
+        return self.noise(label)[None, :], {"tokens": 0, "wall_time_s": 0.0}

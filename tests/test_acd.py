@@ -69,6 +69,14 @@ def test_encode_is_deterministic():
     assert torch.equal(tok.encode(x), tok.encode(x))
 
 
+def test_fast_codebook_lookup_matches_the_rvq():
+    torch.manual_seed(0)
+    model = ACDModel(ACDConfig(chunk_len=10, latent_steps=2, dim=16, hidden=16, codebook_size=32, num_quantizers=3))
+    model.rvq(torch.randn(64, 2, 16))  # initialise the codebooks (k-means on first use)
+    idx = torch.randint(0, 32, (5, 2, 3))
+    torch.testing.assert_close(model.lookup(idx), model.rvq.get_output_from_indices(idx))
+
+
 def test_bad_tokens_and_files_are_clear_errors(tmp_path):
     tok = ACDTokenizer(
         ACDModel(ACDConfig(chunk_len=5, latent_steps=1, dim=16, hidden=16, codebook_size=8, kmeans_init=False))

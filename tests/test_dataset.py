@@ -77,3 +77,41 @@ def test_collection_resumes_without_duplicates(tmp_path):
     assert second["episodes"] == 1 and second["skipped"] == 1
     lines = [json.loads(x) for x in (out / "manifest.jsonl").read_text().splitlines()]
     assert sorted(e["seed"] for e in lines) == [0, 1]
+
+
+def test_extend_merges_a_second_root(tmp_path):
+    for s in (1, 2):
+        fake_episode(tmp_path / "a", "go_to", s)
+    fake_episode(tmp_path / "b", "crawl", 7, steps=20)
+    a, b = ChunkDataset(tmp_path / "a", chunk_len=3), ChunkDataset(tmp_path / "b", chunk_len=3)
+    n_a = len(a)
+    a.extend(b)
+    assert len(a) == n_a + len(b) and len(a.episodes) == 3
+    last = a[len(a) - 1]
+    assert last["task"] == "crawl" and last["image"][0, 0, 0] == 7  # indexes into b's episode
+    with pytest.raises(ValueError, match="chunk length"):
+        a.extend(ChunkDataset(tmp_path / "b", chunk_len=4))
+
+
+@needs_walker
+def test_noisy_collection_records_clean_labels(tmp_path):
+    """--noise: the robot executes label + correlated noise; the dataset's target is the clean label."""
+    from locomotion import commands as C
+    from tasks.experts import CommandNoise
+
+    out = tmp_path / "ds"
+    collect(out, ["go_to"], ["seen"], episodes=1, workers=1, image_every=10, progress=False, noise=2.0, seed_base=3)
+    (entry,) = load_manifest(out)
+    assert entry["noise"] == 2.0 and 0.0 < entry["noise_scale"] <= 2.0
+    with np.load(out / entry["path"]) as z:
+        labels, executed, proprio = z["commands"], z["executed"], z["proprio"]
+    vel = list(CommandNoise.DIMS)
+    rest = [i for i in range(C.COMMAND_DIM) if i not in vel and i != C.IDX["terminate"]]
+    assert np.abs(executed[:, vel] - labels[:, vel]).mean() > 0.01  # perturbed
+    np.testing.assert_allclose(executed[:, rest], labels[:, rest], atol=1e-6)  # posture untouched
+    np.testing.assert_allclose(proprio[1:, -C.COMMAND_DIM :], executed[:-1], atol=1e-6)  # planner sees executed
+    # the same seed draws the same noise; scale 0 is the clean expert
+    n1, n2 = CommandNoise(1.0, 5), CommandNoise(1.0, 5)
+    cmd = C.make_command("trot", vx=0.5)
+    assert np.array_equal(n1(cmd), n2(cmd)) and not np.array_equal(n1(cmd), cmd)
+    assert np.array_equal(CommandNoise(0.0, 5)(cmd), cmd)

@@ -139,14 +139,21 @@ def make_fake_dataset(root, n=4):
 
 
 def test_quick_training_and_resume(tmp_path):
-    from vla.train import VLARunConfig, train
+    from vla.train import VLARunConfig, episode_split, train
 
     make_fake_dataset(tmp_path / "ds")
+    make_fake_dataset(tmp_path / "dart", n=7)
     cfg = load_config(
-        VLARunConfig, "configs/vla_quick.yaml", [f"train.data={tmp_path / 'ds'}", f"train.log_root={tmp_path}"]
+        VLARunConfig,
+        "configs/vla_quick.yaml",
+        [f"train.data={tmp_path / 'ds'}", f"train.log_root={tmp_path}", f"train.extra_data=[{tmp_path / 'dart'}]"],
     )
     run = train(cfg)
     assert (run / "planner.pt").exists() and list(run.glob("events.out.tfevents.*"))
+    # train.extra_data adds the training episodes of the second root (8 frames each)
+    n_train = [len(episode_split(str(tmp_path / r), 0.15, 0)[0]) * 8 for r in ("ds", "dart")]
+    assert n_train[1] > n_train[0] > 0
+    assert load_planner(run / "planner.pt").info["train_samples"] == sum(n_train)
     cfg2 = load_config(
         VLARunConfig,
         "configs/vla_quick.yaml",

@@ -38,10 +38,13 @@ class _Vocab:
         """Shape and per-position range of an answer; a bad id is a clear error."""
         if ids.ndim != 2 or ids.shape[1] != self.tokens_per_query:
             raise ValueError(f"expected ids of shape [B, {self.tokens_per_query}], got {tuple(ids.shape)}")
-        for p in range(self.tokens_per_query):
+        if not hasattr(self, "_ranges"):  # one vectorised test instead of a loop per position
+            self._ranges = torch.tensor([self.allowed_range(p) for p in range(self.tokens_per_query)])
+        bad = (ids < self._ranges[:, 0]) | (ids >= self._ranges[:, 1])
+        if bool(bad.any()):
+            p = int(bad.any(0).nonzero()[0])
             lo, hi = self.allowed_range(p)
-            if ((ids[:, p] < lo) | (ids[:, p] >= hi)).any():
-                raise ValueError(f"token at position {p} outside its allowed range [{lo}, {hi})")
+            raise ValueError(f"token at position {p} outside its allowed range [{lo}, {hi})")
 
 
 class BinVocab(_Vocab):

@@ -22,14 +22,22 @@ class PlannerData:
         episodes: list[str] | None = None,
         tasks: list[str] | None = None,
         splits: list[str] | None = ("seen",),
+        extra: tuple[tuple[str, list[str] | None], ...] = (),
     ) -> None:
-        self.ds = ChunkDataset(
-            root,
-            chunk_len=vocab.commands_per_query,
-            tasks=tasks,
-            splits=list(splits) if splits else None,
-            episodes=episodes,
-        )
+        """`extra`: more (root, episodes) sources merged in, e.g. a DART-style dataset."""
+        sources = [(root, episodes), *extra]
+        for k, (src, eps) in enumerate(sources):
+            ds = ChunkDataset(
+                src,
+                chunk_len=vocab.commands_per_query,
+                tasks=tasks,
+                splits=list(splits) if splits else None,
+                episodes=eps,
+            )
+            if k == 0:
+                self.ds = ds
+            else:
+                self.ds.extend(ds)
         n = len(self.ds)
         if n == 0:
             raise ValueError(f"no samples in {root} for these episodes")

@@ -3,8 +3,10 @@
     python -m vla.train --config configs/vla_quart-online-10.yaml [key=value ...] [--resume]
     torchrun --nproc_per_node 2 -m vla.train --config ...        # DDP (gloo on CPU, NCCL on GPU)
 
-Data: the successful `seen` episodes of `train.data`, split 85/15 by episode (the same
-seeded split for every variant). AdamW with warm-up + cosine decay, image augmentation.
+Data: the successful `seen` episodes of `train.data` and of each root in `train.extra_data`
+(e.g. DART-style noisy-expert episodes from `tasks.collect --noise`), each split 85/15 by
+episode (the same seeded split for every variant, so `train.data`'s held-out episodes
+stay held out whatever is added). AdamW with warm-up + cosine decay, image augmentation.
 TensorBoard: loss, token accuracy, validation decoded-command MAE (normalised units).
 Checkpoints (atomic) every `eval_every` steps, `--resume`; the best validation MAE is
 exported to `train.export`.
@@ -38,6 +40,7 @@ from vla.text import make_text_encoder
 @dataclass
 class VLATrainCfg(RunCfg):
     experiment: str = "vla_quart-online-10"
+    extra_data: list[str] = field(default_factory=list)
     max_minutes: float = 45.0
     steps: int = 3000
     batch_size: int = 64
@@ -109,8 +112,13 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
     text = make_text_encoder(cfg.model.text_encoder)
     model, vocab = build(cfg.model)
     train_eps, val_eps = episode_split(tc.data, tc.val_fraction, tc.seed)
-    train_data = PlannerData(tc.data, vocab, text, episodes=train_eps)
-    val_data = PlannerData(tc.data, vocab, text, episodes=val_eps) if val_eps else train_data
+    extra = [(root, *episode_split(root, tc.val_fraction, tc.seed)) for root in tc.extra_data]
+    train_data = PlannerData(tc.data, vocab, text, episodes=train_eps, extra=tuple((r, t) for r, t, _ in extra))
+    val_data = (
+        PlannerData(tc.data, vocab, text, episodes=val_eps, extra=tuple((r, v) for r, _, v in extra if v))
+        if val_eps
+        else train_data
+    )
     model.to(device)
     params = sum(p.numel() for p in model.parameters())
     if rank == 0:
