@@ -168,9 +168,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed-base", type=int, default=0)
     parser.add_argument("--walker", default=None)
     parser.add_argument("--video", type=int, default=0, help="write mp4s of the first K episodes per task/split")
-    parser.add_argument(
-        "--noise", type=float, default=0.0, help="DART-style command noise scale (0 = clean expert)"
-    )
+    parser.add_argument("--noise", type=float, default=0.0, help="DART-style command noise scale (0 = clean expert)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     if args.noise < 0:
