@@ -191,8 +191,8 @@ def test_ddp_two_cpu_processes(tmp_path):
     assert (tmp_path / "vla_quick" / "planner.pt").exists()
 
 
-def test_hidden_command_does_not_reach_the_planner():
-    """proprio_command=False: the executed command (last 12 proprio dims) cannot change the answer."""
+def test_hidden_proprio_does_not_reach_the_planner():
+    """proprio_command / proprio_velocity = False: those proprio dims cannot change the answer."""
     torch.manual_seed(0)
     vocab = BinVocab()
     model = VLAModel(VLAConfig(variant="quart", proprio_command=False, **TINY), vocab.vocab_size, 12).eval()
@@ -205,3 +205,32 @@ def test_hidden_command_does_not_reach_the_planner():
         assert torch.equal(model.prefix(images, text, proprio), model.prefix(images, text, other))
         other[:, 0] += 5.0  # the rest of proprioception still counts
         assert not torch.equal(model.prefix(images, text, proprio), model.prefix(images, text, other))
+    # proprio_velocity=False: base velocity and yaw rate (the first 4 dims) are hidden too
+    model = VLAModel(
+        VLAConfig(variant="quart", proprio_command=False, proprio_velocity=False, **TINY), vocab.vocab_size, 12
+    ).eval()
+    other = proprio.clone()
+    other[:, :4] += 5.0
+    other[:, -cmds.COMMAND_DIM :] -= 5.0
+    with torch.no_grad():
+        assert torch.equal(model.prefix(images, text, proprio), model.prefix(images, text, other))
+        other[:, 6] += 1.0  # body height still counts
+        assert not torch.equal(model.prefix(images, text, proprio), model.prefix(images, text, other))
+
+
+def test_film_lets_the_instruction_condition_the_image_tokens():
+    from vla.model import ImageEncoder
+
+    torch.manual_seed(0)
+    enc = ImageEncoder(hidden=32, side=4, film_dim=384)
+    images = torch.randint(0, 255, (1, 64, 64, 3), dtype=torch.uint8)
+    a, b = torch.randn(1, 384), torch.randn(1, 384)
+    with torch.no_grad():
+        plain = ImageEncoder(hidden=32, side=4)
+        plain.load_state_dict({k: v for k, v in enc.state_dict().items() if not k.startswith("film")})
+        assert torch.allclose(enc(images, a), plain(images))  # zero-initialised FiLM starts as the identity
+        for lin in enc.film:
+            torch.nn.init.normal_(lin.weight, std=0.05)
+        assert not torch.allclose(enc(images, a), enc(images, b))
+    with pytest.raises(ValueError, match="FiLM"):
+        enc(images)

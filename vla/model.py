@@ -19,6 +19,7 @@ from transformers import DynamicCache, LlamaConfig, LlamaModel
 from locomotion.commands import COMMAND_DIM
 
 VARIANTS = ("quart", "quart-online-1", "quart-online-5", "quart-online-10")
+VELOCITY_DIMS = 4  # proprio = [base velocity (3), yaw rate, roll, pitch, height, foot contacts (4), command (12)]
 
 
 @dataclass
@@ -36,6 +37,15 @@ class VLAConfig:
     # False hides the executed command (the last 12 proprio entries) from the planner: it
     # can then not copy the command it is already executing and has to read the image.
     proprio_command: bool = True
+    # False hides the measured base velocity and yaw rate (the first 4 entries) for the same
+    # reason: "keep turning the way you are turning" predicts the expert's next command
+    # well on its own data, but it makes the first decision of an episode a coin toss.
+    proprio_velocity: bool = True
+    # FiLM-condition the image encoder on the instruction (see ImageEncoder)
+    film: bool = False
+    # how the conv map is pooled to image_tokens_side^2 tokens: "avg" dilutes a far object of
+    # a few pixels 16-fold into its cell's background; "max" keeps its strongest response
+    image_pool: str = "avg"
     dropout: float = 0.0
 
     def __post_init__(self) -> None:
@@ -45,6 +55,8 @@ class VLAConfig:
             raise ValueError("hidden must be divisible by heads")
         if self.image_size % self.image_tokens_side:
             raise ValueError("image_size must be divisible by image_tokens_side")
+        if self.image_pool not in ("avg", "max"):
+            raise ValueError(f"image_pool must be 'avg' or 'max', got {self.image_pool!r}")
 
     @property
     def prefix_len(self) -> int:
@@ -52,25 +64,47 @@ class VLAConfig:
 
 
 class ImageEncoder(nn.Module):
-    """uint8 [B, H, W, 3] -> [B, side*side, hidden] tokens."""
+    """uint8 [B, H, W, 3] (+ instruction embedding) -> [B, side*side, hidden] tokens.
 
-    def __init__(self, hidden: int, side: int) -> None:
+    With `film_dim` > 0 every conv stage is FiLM-conditioned on the instruction (per-channel
+    scale and shift from the text embedding; Perez et al. 2018, as in RT-1's image
+    tokenizer): the instruction decides which colours and shapes the image tokens keep.
+    Why: a small from-scratch planner that only meets the instruction as one more token
+    in the transformer did not learn which of three objects it names (its first turn at
+    the start of an episode was a coin toss, BENCHMARKS.md); FiLM makes that binding a
+    per-pixel filter instead.
+    """
+
+    def __init__(self, hidden: int, side: int, film_dim: int = 0, pool: str = "avg") -> None:
         super().__init__()
-        self.net = nn.Sequential(
-            nn.Conv2d(3, 32, 5, stride=2, padding=2),
-            nn.GELU(),
-            nn.Conv2d(32, 64, 3, stride=2, padding=1),
-            nn.GELU(),
-            nn.Conv2d(64, 128, 3, stride=2, padding=1),
-            nn.GELU(),
-            nn.AdaptiveAvgPool2d(side),
-            nn.Conv2d(128, hidden, 1),
+        chans = (32, 64, 128)
+        self.convs = nn.ModuleList(
+            [
+                nn.Conv2d(3, chans[0], 5, stride=2, padding=2),
+                nn.Conv2d(chans[0], chans[1], 3, stride=2, padding=1),
+                nn.Conv2d(chans[1], chans[2], 3, stride=2, padding=1),
+            ]
         )
+        self.film = nn.ModuleList([nn.Linear(film_dim, 2 * c) for c in chans]) if film_dim else None
+        if self.film is not None:
+            for lin in self.film:  # start as the identity: scale 1, shift 0
+                nn.init.zeros_(lin.weight)
+                nn.init.zeros_(lin.bias)
+        self.pool = nn.AdaptiveMaxPool2d(side) if pool == "max" else nn.AdaptiveAvgPool2d(side)
+        self.out = nn.Conv2d(chans[-1], hidden, 1)
         self.pos = nn.Parameter(torch.zeros(side * side, hidden))
 
-    def forward(self, images: torch.Tensor) -> torch.Tensor:
+    def forward(self, images: torch.Tensor, text: torch.Tensor | None = None) -> torch.Tensor:
         x = images.permute(0, 3, 1, 2).float() / 127.5 - 1.0
-        return self.net(x).flatten(2).transpose(1, 2) + self.pos
+        for k, conv in enumerate(self.convs):
+            x = conv(x)
+            if self.film is not None:
+                if text is None:
+                    raise ValueError("this image encoder is FiLM-conditioned: pass the instruction embedding")
+                scale, shift = self.film[k](text)[:, :, None, None].chunk(2, dim=1)
+                x = x * (1.0 + scale) + shift
+            x = nn.functional.gelu(x)
+        return self.out(self.pool(x)).flatten(2).transpose(1, 2) + self.pos
 
 
 class VLAModel(nn.Module):
@@ -81,7 +115,9 @@ class VLAModel(nn.Module):
         self.tokens_per_query = tokens_per_query
         self.bos_id = vocab_size
         h = cfg.hidden
-        self.image = ImageEncoder(h, cfg.image_tokens_side)
+        self.image = ImageEncoder(
+            h, cfg.image_tokens_side, film_dim=cfg.text_dim if cfg.film else 0, pool=cfg.image_pool
+        )
         self.text_proj = nn.Sequential(nn.Linear(cfg.text_dim, h), nn.GELU(), nn.Linear(h, h))
         self.proprio_proj = nn.Sequential(nn.Linear(cfg.proprio_dim, h), nn.GELU(), nn.Linear(h, h))
         self.action_embed = nn.Embedding(vocab_size + 1, h)
@@ -105,10 +141,16 @@ class VLAModel(nn.Module):
         self.head = nn.Linear(h, vocab_size)
 
     def prefix(self, images: torch.Tensor, text_emb: torch.Tensor, proprio: torch.Tensor) -> torch.Tensor:
-        if not self.cfg.proprio_command:
-            proprio = torch.cat([proprio[:, :-COMMAND_DIM], torch.zeros_like(proprio[:, -COMMAND_DIM:])], dim=1)
+        if not (self.cfg.proprio_command and self.cfg.proprio_velocity):
+            keep = torch.ones(proprio.shape[1], dtype=proprio.dtype, device=proprio.device)
+            if not self.cfg.proprio_command:
+                keep[-COMMAND_DIM:] = 0.0
+            if not self.cfg.proprio_velocity:
+                keep[:VELOCITY_DIMS] = 0.0
+            proprio = proprio * keep
         return torch.cat(
-            [self.text_proj(text_emb)[:, None], self.proprio_proj(proprio)[:, None], self.image(images)], dim=1
+            [self.text_proj(text_emb)[:, None], self.proprio_proj(proprio)[:, None], self.image(images, text_emb)],
+            dim=1,
         )
 
     def embed_answer(self, ids: torch.Tensor, start: int) -> torch.Tensor:
