@@ -97,6 +97,14 @@ class Planner:
         return self.act_raw(obs["image"], obs["instruction"], obs["proprio"])
 
 
+# files written before the image encoder became FiLM-able named its layers net.<i>
+_UPGRADED_KEYS = {
+    f"image.net.{old}.{p}": f"image.{new}.{p}"
+    for old, new in ((0, "convs.0"), (2, "convs.1"), (4, "convs.2"), (7, "out"))
+    for p in ("weight", "bias")
+}
+
+
 def load_planner(
     variant_or_path: str | Path, device: str = "cpu", expect_variant: str | None = None, text_encoder=None
 ) -> Planner:
@@ -125,8 +133,9 @@ def load_planner(
             f"{path} was trained on action tokens {trained_on!r}, but the current tokenizer gives "
             f"{vocab.fingerprint()!r}: retrain the planner (python -m vla.train) or restore its tokenizer"
         )
+    state = {_UPGRADED_KEYS.get(k, k): v for k, v in blob["state_dict"].items()}
     try:
-        model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in blob["state_dict"].items()})
+        model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in state.items()})
     except RuntimeError as exc:
         raise PlannerError(f"{path}: weights do not match the model: {exc}") from exc
     planner = Planner(model, vocab, device, text_encoder)
