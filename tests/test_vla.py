@@ -9,6 +9,7 @@ import torch
 from acd import ACDConfig, ACDModel, ACDTokenizer
 from locomotion import commands as cmds
 from locomotion.config import load_config
+from locomotion.policy import SHIPPED_WALKER
 from tests.test_dataset import fake_episode
 from vla.actions import ACDVocab, BinVocab
 from vla.model import VLAConfig, VLAModel
@@ -234,3 +235,22 @@ def test_film_lets_the_instruction_condition_the_image_tokens():
         assert not torch.allclose(enc(images, a), enc(images, b))
     with pytest.raises(ValueError, match="FiLM"):
         enc(images)
+
+
+@pytest.mark.skipif(not SHIPPED_WALKER.is_file(), reason="no shipped walker")
+def test_first_turn_agreement_scores_turn_direction():
+    from vla.bench import first_turn_agreement
+
+    class Constant:
+        def __init__(self, wz):
+            self.wz = wz
+
+        def act_raw(self, image, instruction, proprio):
+            assert image.shape == (64, 64, 3) and isinstance(instruction, str)
+            return np.tile(cmds.make_command("trot", wz=self.wz), (10, 1)), {}
+
+    left, right = first_turn_agreement(Constant(1.0), seeds=2), first_turn_agreement(Constant(-1.0), seeds=2)
+    assert left["first_turn_episodes"] == right["first_turn_episodes"] > 0
+    assert left["first_turn_agreement"] + right["first_turn_agreement"] == pytest.approx(1.0)
+    for task, share in left["first_turn_agreement_per_task"].items():
+        assert share + right["first_turn_agreement_per_task"][task] == pytest.approx(1.0)

@@ -11,6 +11,13 @@ the held-out episodes of training: `val_command_mae` (over each variant's whole 
 and `val_first_command_mae` (the first command only: the same horizon for every variant).
 `--untrained` times freshly initialised models of the shipped configs (latency does not
 depend on the weights) when no trained planners exist yet.
+
+`first_turn_agreement` (with `--turn-seeds N` > 0, default 20): at the first frame of N
+evaluation episodes per task (seeds from 100000, the seen split), does the planner's first
+answer turn the same way as the scripted expert (sign of the mean yaw rate; only where the
+expert turns faster than 0.3 rad/s)? 0.5 is a coin toss. It isolates the planner's
+grounding (which object does the instruction name, where is it in the image) from the
+closed loop; `first_turn_agreement_per_task` splits it by task.
 """
 
 from __future__ import annotations
@@ -70,6 +77,33 @@ def bench_variant(planner: Planner, queries: int, rng: np.random.Generator) -> d
     }
 
 
+def first_turn_agreement(planner: Planner, seeds: int, seed0: int = 100000, min_rate: float = 0.3) -> dict:
+    """Share of episodes whose first planner answer turns like the expert (see module doc)."""
+    from tasks import TASKS, make_task
+    from tasks.experts import make_expert
+
+    per_task: dict[str, float] = {}
+    hits = []
+    for name in TASKS:
+        agree = []
+        for seed in range(seed0, seed0 + seeds):
+            task = make_task(name, "seen", seed)
+            obs = task.reset(seed)
+            expert_wz = make_expert(name).plan(task, task.privileged())[2]
+            if abs(expert_wz) > min_rate:
+                commands, _ = planner.act_raw(obs["image"], obs["instruction"], obs["proprio"])
+                agree.append(bool(np.sign(commands[:, 2].mean()) == np.sign(expert_wz)))
+            task.close()
+        if agree:
+            per_task[name] = float(np.mean(agree))
+            hits += agree
+    return {
+        "first_turn_agreement": float(np.mean(hits)) if hits else None,
+        "first_turn_agreement_per_task": per_task,
+        "first_turn_episodes": len(hits),
+    }
+
+
 def validation_scores(planner: Planner, data_root: str, max_samples: int) -> dict:
     """Decoded-command MAE of a trained planner on the training run's held-out episodes."""
     from vla.data import PlannerData
@@ -90,6 +124,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--variants", default=",".join(VARIANTS))
     parser.add_argument("--data", default="data/quard", help="dataset for the validation MAE (skipped if absent)")
     parser.add_argument("--val-samples", type=int, default=2048)
+    parser.add_argument("--turn-seeds", type=int, default=20, help="episodes per task for first_turn_agreement")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
 
@@ -101,6 +136,8 @@ def main(argv: list[str] | None = None) -> None:
         out[v] = bench_variant(planner, args.queries, rng)
         if out[v]["trained"] and (Path(args.data) / "manifest.jsonl").exists():
             out[v].update(validation_scores(planner, args.data, args.val_samples))
+        if out[v]["trained"] and args.turn_seeds > 0:
+            out[v].update(first_turn_agreement(planner, args.turn_seeds))
     if "quart" in out:
         for v in out:
             out[v]["speedup_vs_quart"] = out[v]["commands_per_s"] / out["quart"]["commands_per_s"]
