@@ -19,10 +19,11 @@ if [[ "${WALKER:-0}" == "1" ]]; then
   python -m locomotion.train --config configs/walker.yaml --export locomotion/assets/walker.pt   # ~80 min
 fi
 
-# expert demonstrations: 6 tasks x 100 seeds, seen split (~5 min); the ACD tokenizers train on these
+# expert demonstrations: 6 tasks x 100 seeds, seen split (~5 min)
 python -m tasks.collect --out data/quard --tasks all --splits seen --episodes 100 --workers 2 --json
-# DART-style recovery data for the planners: 6 tasks x 300 seeds of the expert under command noise (~15 min)
-python -m tasks.collect --out data/quard_dart --tasks all --splits seen --episodes 300 --noise 0.8 --seed-base 1000 --workers 2 --json
+# (the experiment preset configs/vla_quart-online-10_dart.yaml also needs DART-style recovery
+#  data, ~12 min: python -m tasks.collect --out data/quard_dart --tasks all --splits seen
+#  --episodes 300 --noise 0.8 --seed-base 1000 --workers 2 --json)
 
 # ACD tokenizers (~6 + 6 + 40 min)
 for n in 1 5 10; do
@@ -30,7 +31,7 @@ for n in 1 5 10; do
 done
 python -m acd.bench --json
 
-# planners on one backbone (~20-30 min each at 2 threads, 4000 steps)
+# planners on one backbone (~20-25 min each at 2 threads, 3000 steps)
 for v in quart quart-online-1 quart-online-5 quart-online-10; do
   python -m vla.train --config "configs/vla_${v}.yaml"
 done

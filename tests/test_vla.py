@@ -254,3 +254,5 @@ def test_first_turn_agreement_scores_turn_direction():
     assert left["first_turn_agreement"] + right["first_turn_agreement"] == pytest.approx(1.0)
     for task, share in left["first_turn_agreement_per_task"].items():
         assert share + right["first_turn_agreement_per_task"][task] == pytest.approx(1.0)
+        assert left["first_turn_left_share_per_task"][task] == 1.0
+        assert right["first_turn_left_share_per_task"][task] == 0.0

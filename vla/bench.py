@@ -1,9 +1,12 @@
 """Planner latency benchmark: every variant, same backbone, same machine, one run.
 
     python -m vla.bench [--queries 50] [--threads 2] [--untrained] [--json]
+    python -m vla.bench --variants quart,runs/vla_quart-online-10_dart/export.pt --json   # a trained file
 
 Per variant: `params`, `tokens_per_query`, `commands_per_query`, `latency_ms` (median
-wall-clock of `Planner.act_raw` over `--queries` queries after warm-up, batch 1) with
+wall-clock of `Planner.act_raw` over `--queries` queries after warm-up, batch 1; the
+variants' queries run in blocks of 10, round-robin, so that they share the machine's
+conditions) with
 `prefill_ms` and `per_token_ms`, `queries_per_s`, `commands_per_s`, `speedup_vs_quart`
 (commands/s over quart's) and the checkpoint's validation decoded-command MAE. With the
 dataset present (`--data`, default data/quard) the shipped planners are also scored on
@@ -17,7 +20,9 @@ evaluation episodes per task (seeds from 100000, the seen split), does the plann
 answer turn the same way as the scripted expert (sign of the mean yaw rate; only where the
 expert turns faster than 0.3 rad/s)? 0.5 is a coin toss. It isolates the planner's
 grounding (which object does the instruction name, where is it in the image) from the
-closed loop; `first_turn_agreement_per_task` splits it by task.
+closed loop; `first_turn_agreement_per_task` splits it by task, and
+`first_turn_left_share_per_task` is the share of those first answers that turn left (0 or
+1 means the planner turns the same way whatever the scene).
 """
 
 from __future__ import annotations
@@ -35,6 +40,8 @@ from vla.planner import Planner, build, load_planner, shipped_path
 
 
 def make(variant: str, untrained: bool) -> Planner:
+    if variant not in VARIANTS:  # a planner checkpoint file, e.g. runs/<experiment>/planner.pt
+        return load_planner(variant)
     if not untrained or shipped_path(variant).exists():
         return load_planner(variant)
     from vla.train import VLARunConfig
@@ -46,20 +53,34 @@ def make(variant: str, untrained: bool) -> Planner:
     return p
 
 
-def bench_variant(planner: Planner, queries: int, rng: np.random.Generator) -> dict:
-    size = planner.model.cfg.image_size
+def time_queries(
+    planners: dict[str, Planner], queries: int, rng: np.random.Generator, block: int = 10
+) -> dict[str, list[dict]]:
+    """Per-query timings in blocks of `block` queries, round-robin over the variants: a
+    change in the machine's load during the run hits every variant alike (the speed-up is
+    a ratio), while each block runs with warm caches, as a deployed planner would."""
+    size = next(iter(planners.values())).model.cfg.image_size
     image = rng.integers(0, 255, (size, size, 3), dtype=np.uint8)
     proprio = rng.normal(size=23).astype(np.float32)
     instruction = "go to the red ball with a trotting gait"
-    for _ in range(5):
-        planner.act_raw(image, instruction, proprio)
-    lat, pre, dec = [], [], []
-    for _ in range(queries):
-        cmds_out, info = planner.act_raw(image, instruction, proprio)
-        lat.append(info["wall_time_s"])
-        pre.append(info["prefill_s"])
-        dec.append(info["decode_s"] / max(1, info["tokens"] - 1))
-    n_cmd = cmds_out.shape[0]
+    for planner in planners.values():
+        for _ in range(5):
+            planner.act_raw(image, instruction, proprio)
+    runs: dict[str, list[dict]] = {v: [] for v in planners}
+    for start in range(0, queries, block):
+        for v, planner in planners.items():
+            planner.act_raw(image, instruction, proprio)  # re-warm after the other variants
+            for _ in range(min(block, queries - start)):
+                commands, info = planner.act_raw(image, instruction, proprio)
+                runs[v].append({**info, "commands": commands.shape[0]})
+    return runs
+
+
+def bench_variant(planner: Planner, timings: list[dict]) -> dict:
+    lat = [t["wall_time_s"] for t in timings]
+    pre = [t["prefill_s"] for t in timings]
+    dec = [t["decode_s"] / max(1, t["tokens"] - 1) for t in timings]
+    n_cmd = timings[0]["commands"]
     latency = float(np.median(lat))
     val = planner.info.get("val", {})
     return {
@@ -83,9 +104,10 @@ def first_turn_agreement(planner: Planner, seeds: int, seed0: int = 100000, min_
     from tasks.experts import make_expert
 
     per_task: dict[str, float] = {}
+    left_share: dict[str, float] = {}
     hits = []
     for name in TASKS:
-        agree = []
+        agree, left = [], []
         for seed in range(seed0, seed0 + seeds):
             task = make_task(name, "seen", seed)
             obs = task.reset(seed)
@@ -93,14 +115,18 @@ def first_turn_agreement(planner: Planner, seeds: int, seed0: int = 100000, min_
             if abs(expert_wz) > min_rate:
                 commands, _ = planner.act_raw(obs["image"], obs["instruction"], obs["proprio"])
                 agree.append(bool(np.sign(commands[:, 2].mean()) == np.sign(expert_wz)))
+                left.append(bool(commands[:, 2].mean() > 0))
             task.close()
         if agree:
             per_task[name] = float(np.mean(agree))
+            left_share[name] = float(np.mean(left))
             hits += agree
     return {
         "first_turn_agreement": float(np.mean(hits)) if hits else None,
         "first_turn_agreement_per_task": per_task,
         "first_turn_episodes": len(hits),
+        # 0 or 1: the first turn ignores where the target is (always the same way for a task)
+        "first_turn_left_share_per_task": left_share,
     }
 
 
@@ -121,7 +147,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--queries", type=int, default=50)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--untrained", action="store_true")
-    parser.add_argument("--variants", default=",".join(VARIANTS))
+    parser.add_argument("--variants", default=",".join(VARIANTS), help="variant names or planner .pt files")
     parser.add_argument("--data", default="data/quard", help="dataset for the validation MAE (skipped if absent)")
     parser.add_argument("--val-samples", type=int, default=2048)
     parser.add_argument("--turn-seeds", type=int, default=20, help="episodes per task for first_turn_agreement")
@@ -131,9 +157,10 @@ def main(argv: list[str] | None = None) -> None:
     torch.set_num_threads(args.threads)
     rng = np.random.default_rng(0)
     out = {}
-    for v in args.variants.split(","):
-        planner = make(v, args.untrained)
-        out[v] = bench_variant(planner, args.queries, rng)
+    planners = {v: make(v, args.untrained) for v in args.variants.split(",")}
+    timings = time_queries(planners, args.queries, rng)
+    for v, planner in planners.items():
+        out[v] = bench_variant(planner, timings[v])
         if out[v]["trained"] and (Path(args.data) / "manifest.jsonl").exists():
             out[v].update(validation_scores(planner, args.data, args.val_samples))
         if out[v]["trained"] and args.turn_seeds > 0:
