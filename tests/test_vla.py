@@ -1,6 +1,7 @@
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -256,3 +257,25 @@ def test_first_turn_agreement_scores_turn_direction():
         assert share + right["first_turn_agreement_per_task"][task] == pytest.approx(1.0)
         assert left["first_turn_left_share_per_task"][task] == 1.0
         assert right["first_turn_left_share_per_task"][task] == 0.0
+
+
+@pytest.mark.parametrize("path", sorted(str(p) for p in Path("configs").glob("vla_*.yaml")))
+def test_every_planner_preset_loads(path):
+    from vla.train import VLARunConfig
+
+    cfg = load_config(VLARunConfig, path)
+    assert cfg.train.steps > 0
+
+
+@pytest.mark.parametrize("variant", ["quart", "quart-online-1", "quart-online-5", "quart-online-10"])
+def test_shipped_planner_matches_its_config(variant):
+    """configs/vla_<variant>.yaml must describe the model that vla/assets/<variant>.pt holds."""
+    from dataclasses import asdict
+
+    from vla.planner import shipped_path
+    from vla.train import VLARunConfig
+
+    if not shipped_path(variant).exists():
+        pytest.skip("no shipped planner")
+    cfg = load_config(VLARunConfig, f"configs/vla_{variant}.yaml")
+    assert asdict(load_planner(variant).model.cfg) == asdict(cfg.model)
