@@ -279,3 +279,15 @@ def test_shipped_planner_matches_its_config(variant):
         pytest.skip("no shipped planner")
     cfg = load_config(VLARunConfig, f"configs/vla_{variant}.yaml")
     assert asdict(load_planner(variant).model.cfg) == asdict(cfg.model)
+
+
+def test_train_tasks_filter_is_checked_and_applied(tmp_path):
+    from locomotion.config import ConfigError
+    from vla.train import VLARunConfig, train
+
+    make_fake_dataset(tmp_path / "ds")  # go_to episodes only
+    base = [f"train.data={tmp_path / 'ds'}", f"train.log_root={tmp_path}"]
+    with pytest.raises(ConfigError, match="unknown task"):
+        load_config(VLARunConfig, "configs/vla_quick.yaml", [*base, "train.tasks=[go_too]"])
+    with pytest.raises(ValueError, match="no samples"):
+        train(load_config(VLARunConfig, "configs/vla_quick.yaml", [*base, "train.tasks=[crawl]"]))

@@ -41,6 +41,7 @@ from vla.text import make_text_encoder
 class VLATrainCfg(RunCfg):
     experiment: str = "vla_quart-online-10"
     extra_data: list[str] = field(default_factory=list)
+    tasks: list[str] = field(default_factory=list)  # train on these tasks only (empty = all)
     max_minutes: float = 45.0
     steps: int = 3000
     batch_size: int = 64
@@ -50,6 +51,13 @@ class VLATrainCfg(RunCfg):
     val_fraction: float = 0.15
     eval_every: int = 250
     augment: bool = True
+
+    def __post_init__(self) -> None:
+        from tasks import TASKS
+
+        unknown = [t for t in self.tasks if t not in TASKS]
+        if unknown:
+            raise ValueError(f"unknown task(s) {unknown} in train.tasks; choose from {sorted(TASKS)}")
 
 
 @dataclass
@@ -113,9 +121,12 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
     model, vocab = build(cfg.model)
     train_eps, val_eps = episode_split(tc.data, tc.val_fraction, tc.seed)
     extra = [(root, *episode_split(root, tc.val_fraction, tc.seed)) for root in tc.extra_data]
-    train_data = PlannerData(tc.data, vocab, text, episodes=train_eps, extra=tuple((r, t) for r, t, _ in extra))
+    only = tc.tasks or None
+    train_data = PlannerData(
+        tc.data, vocab, text, episodes=train_eps, tasks=only, extra=tuple((r, t) for r, t, _ in extra)
+    )
     val_data = (
-        PlannerData(tc.data, vocab, text, episodes=val_eps, extra=tuple((r, v) for r, _, v in extra if v))
+        PlannerData(tc.data, vocab, text, episodes=val_eps, tasks=only, extra=tuple((r, v) for r, _, v in extra if v))
         if val_eps
         else train_data
     )
