@@ -63,7 +63,7 @@ def collect_one(job: tuple[str, str, int, int, str, bool]) -> dict:
     res = run_episode(task, expert, seed, image_every=image_every, on_step=recorder)
     rec = res.record
     # the label is the expert's clean command, clipped into range as the walker would
-    labels = cmds.snap_discrete(np.clip(np.array(expert.labels), cmds.COMMAND_LOW, cmds.COMMAND_HIGH))
+    labels = cmds.CommandClipper().clip(np.array(expert.labels))
     commands = labels.astype(np.float32)
     if res.success:
         commands[-1, cmds.IDX["terminate"]] = 1.0  # the planner's stop signal

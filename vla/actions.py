@@ -14,6 +14,8 @@ vocab_size`` starts the answer. Position p of an answer may only hold the ids in
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import numpy as np
 import torch
 
@@ -34,13 +36,17 @@ class _Vocab:
         """Identifies the token meaning; a planner is only valid with the vocabulary it was trained on."""
         raise NotImplementedError
 
+    @cached_property
+    def _ranges(self) -> torch.Tensor:
+        """[tokens_per_query, 2] allowed (lo, hi) per position: one vectorised test per answer."""
+        return torch.tensor([self.allowed_range(p) for p in range(self.tokens_per_query)])
+
     def check(self, ids: torch.Tensor) -> None:
         """Shape and per-position range of an answer; a bad id is a clear error."""
         if ids.ndim != 2 or ids.shape[1] != self.tokens_per_query:
             raise ValueError(f"expected ids of shape [B, {self.tokens_per_query}], got {tuple(ids.shape)}")
-        if not hasattr(self, "_ranges"):  # one vectorised test instead of a loop per position
-            self._ranges = torch.tensor([self.allowed_range(p) for p in range(self.tokens_per_query)])
-        bad = (ids < self._ranges[:, 0]) | (ids >= self._ranges[:, 1])
+        ranges = self._ranges
+        bad = (ids < ranges[:, 0]) | (ids >= ranges[:, 1])
         if bool(bad.any()):
             p = int(bad.any(0).nonzero()[0])
             lo, hi = self.allowed_range(p)

@@ -40,9 +40,8 @@ from vla.planner import Planner, build, load_planner, shipped_path
 
 
 def make(variant: str, untrained: bool) -> Planner:
-    if variant not in VARIANTS:  # a planner checkpoint file, e.g. runs/<experiment>/planner.pt
-        return load_planner(variant)
-    if not untrained or shipped_path(variant).exists():
+    # a planner checkpoint file (e.g. runs/<experiment>/planner.pt) or a shipped variant
+    if variant not in VARIANTS or not untrained or shipped_path(variant).exists():
         return load_planner(variant)
     from vla.train import VLARunConfig
 

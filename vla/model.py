@@ -119,6 +119,13 @@ class VLAModel(nn.Module):
             h, cfg.image_tokens_side, film_dim=cfg.text_dim if cfg.film else 0, pool=cfg.image_pool
         )
         self.text_proj = nn.Sequential(nn.Linear(cfg.text_dim, h), nn.GELU(), nn.Linear(h, h))
+        keep = torch.ones(cfg.proprio_dim)
+        if not cfg.proprio_command:
+            keep[-COMMAND_DIM:] = 0.0
+        if not cfg.proprio_velocity:
+            keep[:VELOCITY_DIMS] = 0.0
+        # 1 = seen, 0 = hidden proprio dims; built once (not per query), not part of the weights
+        self.register_buffer("proprio_keep", None if bool(keep.all()) else keep, persistent=False)
         self.proprio_proj = nn.Sequential(nn.Linear(cfg.proprio_dim, h), nn.GELU(), nn.Linear(h, h))
         self.action_embed = nn.Embedding(vocab_size + 1, h)
         self.answer_pos = nn.Embedding(tokens_per_query + 1, h)
@@ -141,13 +148,8 @@ class VLAModel(nn.Module):
         self.head = nn.Linear(h, vocab_size)
 
     def prefix(self, images: torch.Tensor, text_emb: torch.Tensor, proprio: torch.Tensor) -> torch.Tensor:
-        if not (self.cfg.proprio_command and self.cfg.proprio_velocity):
-            keep = torch.ones(proprio.shape[1], dtype=proprio.dtype, device=proprio.device)
-            if not self.cfg.proprio_command:
-                keep[-COMMAND_DIM:] = 0.0
-            if not self.cfg.proprio_velocity:
-                keep[:VELOCITY_DIMS] = 0.0
-            proprio = proprio * keep
+        if self.proprio_keep is not None:
+            proprio = proprio * self.proprio_keep
         return torch.cat(
             [self.text_proj(text_emb)[:, None], self.proprio_proj(proprio)[:, None], self.image(images, text_emb)],
             dim=1,
