@@ -4,7 +4,7 @@
 #   python -m tasks.collect --out data/quard_dart --tasks all --splits seen --episodes 300 --noise 0.8 --seed-base 1000),
 # - the executed command and the measured velocities hidden from the planner (no copying),
 # - the instruction FiLM-conditions the image encoder, max-pooled image tokens.
-# It trains in about 20-25 min on 2 cores; none of it raised closed-loop success or the
+# 4000 steps took 23.5 min on 2 cores (shared with evaluations); none of it raised closed-loop success or the
 # first-turn agreement over the shipped planner. Any other variant: model.variant=quart ...
 model:
   variant: quart-online-10
