@@ -68,11 +68,18 @@ class Task:
         self.seed = seed
         self.image_size = image_size
         self.render_images = render
-        self.policy = walker if isinstance(walker, WalkerPolicy) else load_walker(walker)
+        self._walker = walker
         self.user_instruction = instruction
         self.world: WalkerWorld | None = None
         self.instruction = ""
         self.layout: dict[str, Any] = {}
+
+    @property
+    def policy(self) -> WalkerPolicy:
+        """The frozen walker, loaded on first use (`generate` alone never needs it)."""
+        if not isinstance(self._walker, WalkerPolicy):
+            self._walker = load_walker(self._walker)
+        return self._walker
 
     # ------------------------------------------------------------------ hooks
     def _generate(self, rng: np.random.Generator) -> dict[str, str]:
@@ -96,13 +103,26 @@ class Task:
         """Cache ids after the scene is compiled."""
 
     # ------------------------------------------------------------------ API
-    def reset(self, seed: int | None = None) -> dict[str, Any]:
+    def generate(self, seed: int | None = None) -> np.random.Generator:
+        """Draw the layout and instruction of `seed` without building the scene (cheap).
+
+        `reset` starts with it; on its own it lets datasets recover privileged facts of an
+        episode (e.g. `referent_xy`) from its seed. Returns the generator, advanced past the layout.
+        """
         if seed is not None:
             self.seed = seed
         rng = np.random.default_rng(self.seed)
         self.layout = {}
         slots = self._generate(rng)
         self.instruction = self.user_instruction or sample_instruction(self.name, self.split, rng, **slots)
+        return rng
+
+    def referent_xy(self) -> np.ndarray:
+        """Ground (x, y) of what the instruction names, from the layout (privileged; after `generate`)."""
+        raise NotImplementedError
+
+    def reset(self, seed: int | None = None) -> dict[str, Any]:
+        rng = self.generate(seed)
         if self.world is not None:
             self.world.close()
         self.world = WalkerWorld(add_objects=self._add_objects, walker=self.policy)

@@ -89,6 +89,7 @@ def collect_one(job: tuple[str, str, int, int, str, bool]) -> dict:
         "image_size": _WORKER["image_size"],
         "noise": _WORKER["noise"],
         "noise_scale": expert.noise.scale,  # this episode's draw from [0, noise]
+        "referent_xy": [float(v) for v in task.referent_xy()],  # what the instruction names (privileged)
         "version": FORMAT_VERSION,
     }
     path = episode_path(Path(out), task_name, split, seed, res.success)

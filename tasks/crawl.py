@@ -51,6 +51,9 @@ class Crawl(Task):
     def _after_build(self):
         self.bar_geoms = geom_ids(self.world.model, "bar_")
 
+    def referent_xy(self) -> np.ndarray:
+        return np.array([self.layout["bar_x"], self.layout["bar_y"]])
+
     def _evaluate(self):
         from tasks.scene import touching
 

@@ -65,6 +65,9 @@ class Distinguish(Task):
     def target_xy(self) -> np.ndarray:
         return np.array(self.layout["boards"][self.layout["target"]]["pos"])
 
+    def referent_xy(self) -> np.ndarray:
+        return self.target_xy()
+
     def _evaluate(self):
         xy, yaw = self.robot_xy_yaw()
         for i, b in enumerate(self.layout["boards"]):

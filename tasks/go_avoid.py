@@ -97,6 +97,9 @@ class GoAvoid(Task):
         w = 2 * np.pi / self.layout["bar_period"]
         return np.array([ox, oy + self.layout["bar_amplitude"] * np.sin(w * t + self.layout["bar_phase"]), BAR_HALF[2]])
 
+    def referent_xy(self) -> np.ndarray:
+        return np.array(self.layout["target"]["pos"], dtype=float)
+
     def _evaluate(self):
         if touching(self.world.data, self.robot_geoms, self.obstacle_geoms):
             return False, "collision"

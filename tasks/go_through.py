@@ -73,6 +73,9 @@ class GoThrough(Task):
     def target(self) -> dict:
         return self.layout["gates"][self.layout["target"]]
 
+    def referent_xy(self) -> np.ndarray:
+        return np.array(self.target()["pos"], dtype=float)
+
     def _evaluate(self):
         if touching(self.world.data, self.robot_geoms, self.gate_geoms):
             return False, "collision"

@@ -47,6 +47,9 @@ class GoTo(Task):
     def target_xy(self) -> np.ndarray:
         return np.array(self.layout["objects"][self.layout["target"]]["pos"])
 
+    def referent_xy(self) -> np.ndarray:
+        return self.target_xy()
+
     def _evaluate(self):
         xy, _ = self.robot_xy_yaw()
         return bool(np.linalg.norm(xy - self.target_xy()) < SUCCESS_RADIUS), None

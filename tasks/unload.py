@@ -114,6 +114,9 @@ class Unload(Task):
     def tray_xy(self, i: int | None = None) -> np.ndarray:
         return np.array(self.layout["trays"][self.layout["target"] if i is None else i]["pos"])
 
+    def referent_xy(self) -> np.ndarray:
+        return self.tray_xy()
+
     def _evaluate(self):
         pos, vel = self.ball_state()
         if pos[2] < 0.06:  # ball down at tray-floor level

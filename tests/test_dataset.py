@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from locomotion.policy import SHIPPED_WALKER
+from tasks import make_task
 from tasks.collect import collect
 from tasks.dataset import ChunkDataset, load_manifest, write_episode
 
@@ -103,6 +104,9 @@ def test_noisy_collection_records_clean_labels(tmp_path):
     collect(out, ["go_to"], ["seen"], episodes=1, workers=1, image_every=10, progress=False, noise=2.0, seed_base=3)
     (entry,) = load_manifest(out)
     assert entry["noise"] == 2.0 and 0.0 < entry["noise_scale"] <= 2.0
+    task = make_task("go_to", "seen", 3)
+    task.generate()
+    assert entry["referent_xy"] == pytest.approx(task.referent_xy().tolist())  # the named object, privileged
     with np.load(out / entry["path"]) as z:
         labels, executed, proprio = z["commands"], z["executed"], z["proprio"]
     vel = list(CommandNoise.DIMS)

@@ -45,6 +45,21 @@ def test_builds_and_resets_deterministically(name, walker):
     assert c.layout != a.layout
 
 
+@pytest.mark.parametrize("name", sorted(TASKS))
+def test_generate_matches_reset_without_building(name, walker):
+    """`generate` draws reset's layout and instruction cheaply; `referent_xy` is the named object."""
+    a = make_task(name, "seen", seed=7, walker=walker)
+    a.generate()
+    assert a.world is None  # no scene was compiled
+    b = make_task(name, "seen", seed=7, walker=walker)
+    b.reset()
+    assert a.layout == b.layout and a.instruction == b.instruction
+    np.testing.assert_array_equal(a.referent_xy(), b.referent_xy())
+    target = b.privileged().get("gate_xy", b.privileged()["target_xy"])
+    if name != "crawl":  # crawl's goal lies beyond its referent, the bar
+        np.testing.assert_allclose(b.referent_xy(), target)
+
+
 def test_splits_use_their_vocabulary(walker):
     seen = make_task("go_to", "seen", seed=0, walker=walker)
     seen.reset()

@@ -128,13 +128,15 @@ def test_planner_trained_on_other_tokens_is_clear_error(tmp_path):
     assert tok.fingerprint() != tiny_acd_vocab().tok.fingerprint()
 
 
-def make_fake_dataset(root, n=4):
+def make_fake_dataset(root, n=4, turn=0.0):
+    """`n` go_to episodes of 40 steps, 8 random frames; with `turn`, even seeds turn left, odd right."""
     for seed in range(n):
         path = fake_episode(root, "go_to", seed, steps=40)
         with np.load(path) as z:
             arrays = {k: z[k] for k in z.files if k != "meta"}
         arrays["images"] = np.random.default_rng(seed).integers(0, 255, (8, 64, 64, 3), dtype=np.uint8)
-        arrays["commands"] = np.tile(cmds.make_command("trot", vx=0.1 * seed), (40, 1)).astype(np.float32)
+        wz = turn * (1 if seed % 2 == 0 else -1)
+        arrays["commands"] = np.tile(cmds.make_command("trot", vx=0.1 * seed, wz=wz), (40, 1)).astype(np.float32)
         from tasks.dataset import read_meta, write_episode
 
         write_episode(path, arrays, read_meta(path))
@@ -291,3 +293,40 @@ def test_train_tasks_filter_is_checked_and_applied(tmp_path):
         load_config(VLARunConfig, "configs/vla_quick.yaml", [*base, "train.tasks=[go_too]"])
     with pytest.raises(ValueError, match="no samples"):
         train(load_config(VLARunConfig, "configs/vla_quick.yaml", [*base, "train.tasks=[crawl]"]))
+
+
+def test_start_share_draws_episode_starts(tmp_path):
+    from locomotion.config import ConfigError
+    from vla.data import PlannerData
+    from vla.train import VLARunConfig, sample_batch
+
+    make_fake_dataset(tmp_path / "ds")
+    data = PlannerData(str(tmp_path / "ds"), BinVocab(), HashingEncoder())
+    starts = data.start_indices(0.1)  # 5 control steps: only each episode's first frame
+    assert len(starts) == 4 and (data.ds.index[starts, 1] == 0).all()
+    assert len(data.start_indices(1.0)) == len(data)  # 40-step episodes lie within their first second
+    rng = np.random.default_rng(0)
+    idx = sample_batch(rng, len(data), 64, starts, 0.5)
+    assert len(idx) == 64 and np.isin(idx[:32], starts).all()
+    assert np.isin(sample_batch(rng, len(data), 64, starts, 0.0), starts).mean() < 0.3  # 4 of 32 frames
+    for bad in ("train.start_share=1.0", "train.start_seconds=0"):
+        with pytest.raises(ConfigError, match=bad.split("=")[0].split(".")[1]):
+            load_config(VLARunConfig, "configs/vla_quick.yaml", [bad])
+
+
+def test_start_turn_agreement_scores_the_first_turn(tmp_path):
+    from vla.data import PlannerData
+    from vla.train import start_turn_agreement
+
+    make_fake_dataset(tmp_path / "ds", n=6, turn=0.8)  # 3 episodes turn left, 3 right
+    vocab = BinVocab()
+    data = PlannerData(str(tmp_path / "ds"), vocab, HashingEncoder())
+    allowed = [vocab.allowed_range(p) for p in range(vocab.tokens_per_query)]
+
+    class AlwaysLeft:
+        def generate(self, images, text, proprio, allowed):
+            left = torch.tensor(cmds.make_command("trot", wz=0.8), dtype=torch.float32)
+            return vocab.encode(left.expand(images.shape[0], 1, -1))
+
+    out = start_turn_agreement(AlwaysLeft(), data, vocab, "cpu", allowed)
+    assert out == {"start_turn_agreement": 0.5, "start_turn_frames": 6.0}

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from locomotion.constants import CONTROL_HZ
 from tasks.dataset import ChunkDataset
 
 
@@ -54,6 +55,11 @@ class PlannerData:
 
     def __len__(self) -> int:
         return len(self.targets)
+
+    def start_indices(self, seconds: float) -> np.ndarray:
+        """Samples whose frame lies in the first `seconds` of its episode (the first frame always)."""
+        steps = self.ds.index[:, 2]
+        return np.nonzero((steps < seconds * CONTROL_HZ) | (self.ds.index[:, 1] == 0))[0]
 
     def images(self, idx: np.ndarray) -> torch.Tensor:
         return torch.from_numpy(

@@ -51,10 +51,21 @@ class VLATrainCfg(RunCfg):
     val_fraction: float = 0.15
     eval_every: int = 250
     augment: bool = True
+    # Share of every batch drawn from episode starts (frames in an episode's first
+    # `start_seconds`). There the planner must find the object the instruction names in
+    # the image: the robot stands still, so no proprioceptive cue tells it which way to
+    # turn. Uniform sampling leaves such frames a few % of the data, and planners trained so
+    # turned the same way in every episode of a task (BENCHMARKS.md). 0 = uniform.
+    start_share: float = 0.0
+    start_seconds: float = 1.0
 
     def __post_init__(self) -> None:
         from tasks import TASKS
 
+        if not 0.0 <= self.start_share < 1.0:
+            raise ValueError(f"train.start_share must be in [0, 1), got {self.start_share}")
+        if self.start_seconds <= 0:
+            raise ValueError(f"train.start_seconds must be > 0, got {self.start_seconds}")
         unknown = [t for t in self.tasks if t not in TASKS]
         if unknown:
             raise ValueError(f"unknown task(s) {unknown} in train.tasks; choose from {sorted(TASKS)}")
@@ -79,6 +90,7 @@ def evaluate(model, data: PlannerData, vocab, device, max_samples: int = 1024) -
     idx = np.unique(np.linspace(0, len(data) - 1, min(len(data), max_samples)).astype(int))  # all tasks
     losses, correct, total, maes, first = [], 0, 0, [], []
     allowed = [vocab.allowed_range(p) for p in range(vocab.tokens_per_query)]
+    turns = start_turn_agreement(model, data, vocab, device, allowed)
     for s in range(0, len(idx), 128):
         b = data.batch(idx[s : s + 128], device)
         logits = model(b["images"], b["text"], b["proprio"], b["targets"])
@@ -96,7 +108,31 @@ def evaluate(model, data: PlannerData, vocab, device, max_samples: int = 1024) -
         "token_accuracy": correct / max(total, 1),
         "command_mae": float(np.mean(maes)),
         "first_command_mae": float(np.mean(first)),  # the same horizon for every variant
+        **turns,
     }
+
+
+def start_turn_agreement(model, data: PlannerData, vocab, device, allowed, min_rate: float = 0.3) -> dict:
+    """On the first frame of each episode where the expert turns (|yaw rate| > min_rate): does
+    the decoded answer turn the same way? 0.5 = a coin toss: the instruction is not grounded."""
+    idx = data.start_indices(seconds=1e-9)
+    wz = cmds.IDX["wz"]
+    label = data.chunks[idx, :, wz].mean(1).numpy()
+    idx = idx[np.abs(label) > min_rate]
+    if len(idx) == 0:
+        return {}
+    hits = []
+    for s in range(0, len(idx), 128):
+        b = data.batch(idx[s : s + 128], device)
+        decoded = vocab.decode(model.generate(b["images"], b["text"], b["proprio"], allowed).cpu())
+        hits.append(np.sign(decoded[:, :, wz].mean(1).numpy()) == np.sign(b["chunks"][:, :, wz].mean(1).numpy()))
+    return {"start_turn_agreement": float(np.concatenate(hits).mean()), "start_turn_frames": float(len(idx))}
+
+
+def sample_batch(rng: np.random.Generator, n: int, size: int, starts: np.ndarray, start_share: float) -> np.ndarray:
+    """Uniform sample indices, of which a `start_share` part comes from the episode-start frames."""
+    k = int(round(size * start_share)) if len(starts) else 0
+    return np.concatenate([rng.choice(starts, k), rng.integers(0, n, size - k)])
 
 
 def lr_at(step: int, cfg: VLATrainCfg) -> float:
@@ -130,6 +166,7 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
         if val_eps
         else train_data
     )
+    starts = train_data.start_indices(tc.start_seconds)
     model.to(device)
     params = sum(p.numel() for p in model.parameters())
     if rank == 0:
@@ -160,7 +197,7 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
             break
         for g in opt.param_groups:
             g["lr"] = lr_at(step, tc)
-        idx = rng.integers(0, len(train_data), tc.batch_size)
+        idx = sample_batch(rng, len(train_data), tc.batch_size, starts, tc.start_share)
         b = train_data.batch(idx, device, augment=tc.augment, gen=gen)
         logits = net(b["images"], b["text"], b["proprio"], b["targets"])
         loss = torch.nn.functional.cross_entropy(logits.flatten(0, 1), b["targets"].flatten())
