@@ -330,3 +330,42 @@ def test_start_turn_agreement_scores_the_first_turn(tmp_path):
 
     out = start_turn_agreement(AlwaysLeft(), data, vocab, "cpu", allowed)
     assert out == {"start_turn_agreement": 0.5, "start_turn_frames": 6.0}
+
+
+def test_image_summary_token_and_turn_head():
+    """image_summary adds one prefix token that sees the whole grid; the turn head reads it."""
+    torch.manual_seed(0)
+    vocab = tiny_acd_vocab(10, 2)
+    cfg = VLAConfig(variant="quart-online-10", image_summary=True, film=True, **TINY)
+    model = VLAModel(cfg, vocab.vocab_size, vocab.tokens_per_query).eval()
+    images = torch.randint(0, 255, (3, 64, 64, 3), dtype=torch.uint8)
+    text, proprio = torch.randn(3, 384), torch.randn(3, 23)
+    with torch.no_grad():
+        prefix = model.prefix(images, text, proprio)
+        assert prefix.shape == (3, cfg.prefix_len, 32) and cfg.prefix_len == VLAConfig().prefix_len + 1
+        flipped = model.prefix(images.flip(2), text, proprio)  # the mirrored scene
+        assert not torch.allclose(model.turn_logits(prefix), model.turn_logits(flipped))
+        targets = vocab.encode(torch.zeros(3, 10, cmds.COMMAND_DIM) + torch.tensor(cmds.COMMAND_NOMINAL))
+        logits, turn = model(images, text, proprio, targets, turn=True)
+        assert logits.shape == (3, vocab.tokens_per_query, vocab.vocab_size) and turn.shape == (3,)
+        allowed = [vocab.allowed_range(p) for p in range(vocab.tokens_per_query)]
+        assert model.generate(images, text, proprio, allowed).shape == (3, vocab.tokens_per_query)
+    with pytest.raises(ValueError, match="image_summary"):
+        VLAModel(VLAConfig(**TINY), 10, 2).turn_logits(prefix)
+
+
+def test_turn_loss_counts_only_turning_frames():
+    from locomotion.config import ConfigError
+    from vla.train import VLARunConfig, turn_loss
+
+    chunks = torch.zeros(3, 10, cmds.COMMAND_DIM)
+    chunks[0, :, cmds.IDX["wz"]] = 0.8  # left
+    chunks[1, :, cmds.IDX["wz"]] = -0.8  # right
+    chunks[2, :, cmds.IDX["wz"]] = 0.1  # straight on: ignored
+    right_answer = torch.tensor([20.0, -20.0, 20.0])
+    assert turn_loss(right_answer, chunks, 0.3).item() < 1e-6
+    assert turn_loss(-right_answer, chunks, 0.3).item() > 10
+    assert turn_loss(torch.tensor([20.0, -20.0, -20.0]), chunks, 0.3).item() < 1e-6  # frame 2 does not count
+    with pytest.raises(ConfigError, match="image_summary"):
+        load_config(VLARunConfig, "configs/vla_quick.yaml", ["train.turn_weight=1.0"])
+    load_config(VLARunConfig, "configs/vla_quick.yaml", ["train.turn_weight=1.0", "model.image_summary=true"])

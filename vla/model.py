@@ -46,6 +46,12 @@ class VLAConfig:
     # how the conv map is pooled to image_tokens_side^2 tokens: "avg" dilutes a far object of
     # a few pixels 16-fold into its cell's background; "max" keeps its strongest response
     image_pool: str = "avg"
+    # one more prefix token: an MLP over the whole (flattened) image-token grid and the
+    # instruction. Unlike attention over the grid it sees *where* each feature lies at once;
+    # a probe of this form learns the first turn of an episode on held-out scenes
+    # (scripts/first_frame_probe.py) where the planners without it did not. With
+    # train.turn_weight > 0 a head on it also learns which way the expert turns.
+    image_summary: bool = False
     dropout: float = 0.0
 
     def __post_init__(self) -> None:
@@ -60,7 +66,7 @@ class VLAConfig:
 
     @property
     def prefix_len(self) -> int:
-        return 2 + self.image_tokens_side**2
+        return 2 + self.image_tokens_side**2 + int(self.image_summary)
 
 
 class ImageEncoder(nn.Module):
@@ -119,6 +125,10 @@ class VLAModel(nn.Module):
             h, cfg.image_tokens_side, film_dim=cfg.text_dim if cfg.film else 0, pool=cfg.image_pool
         )
         self.text_proj = nn.Sequential(nn.Linear(cfg.text_dim, h), nn.GELU(), nn.Linear(h, h))
+        if cfg.image_summary:
+            grid = cfg.image_tokens_side**2 * h
+            self.summary = nn.Sequential(nn.Linear(grid + cfg.text_dim, h), nn.GELU(), nn.Linear(h, h))
+            self.turn_head = nn.Linear(h, 1)  # auxiliary: logit that the expert turns left
         keep = torch.ones(cfg.proprio_dim)
         if not cfg.proprio_command:
             keep[-COMMAND_DIM:] = 0.0
@@ -150,23 +160,33 @@ class VLAModel(nn.Module):
     def prefix(self, images: torch.Tensor, text_emb: torch.Tensor, proprio: torch.Tensor) -> torch.Tensor:
         if self.proprio_keep is not None:
             proprio = proprio * self.proprio_keep
-        return torch.cat(
-            [self.text_proj(text_emb)[:, None], self.proprio_proj(proprio)[:, None], self.image(images, text_emb)],
-            dim=1,
-        )
+        image = self.image(images, text_emb)
+        parts = [self.text_proj(text_emb)[:, None], self.proprio_proj(proprio)[:, None], image]
+        if self.cfg.image_summary:
+            parts.append(self.summary(torch.cat([image.flatten(1), text_emb], dim=1))[:, None])
+        return torch.cat(parts, dim=1)
+
+    def turn_logits(self, prefix: torch.Tensor) -> torch.Tensor:
+        """Auxiliary left-turn logit [B] from a prefix's image-summary token."""
+        if not self.cfg.image_summary:
+            raise ValueError("turn_logits needs model.image_summary: true")
+        return self.turn_head(prefix[:, -1])[:, 0]
 
     def embed_answer(self, ids: torch.Tensor, start: int) -> torch.Tensor:
         pos = torch.arange(start, start + ids.shape[1], device=ids.device)
         return self.action_embed(ids) + self.answer_pos(pos)[None]
 
-    def forward(self, images, text_emb, proprio, targets: torch.Tensor) -> torch.Tensor:
-        """Teacher forcing: logits [B, T, V] predicting `targets` [B, T]."""
+    def forward(self, images, text_emb, proprio, targets: torch.Tensor, turn: bool = False):
+        """Teacher forcing: logits [B, T, V] predicting `targets` [B, T] (and, with `turn`,
+        the auxiliary left-turn logits [B])."""
         b = targets.shape[0]
         bos = torch.full((b, 1), self.bos_id, dtype=torch.long, device=targets.device)
         answer_in = torch.cat([bos, targets[:, :-1]], dim=1)
-        x = torch.cat([self.prefix(images, text_emb, proprio), self.embed_answer(answer_in, 0)], dim=1)
+        prefix = self.prefix(images, text_emb, proprio)
+        x = torch.cat([prefix, self.embed_answer(answer_in, 0)], dim=1)
         hidden = self.backbone(inputs_embeds=x, use_cache=False).last_hidden_state
-        return self.head(hidden[:, -targets.shape[1] :])
+        logits = self.head(hidden[:, -targets.shape[1] :])
+        return (logits, self.turn_logits(prefix)) if turn else logits
 
     @torch.no_grad()
     def generate(

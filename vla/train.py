@@ -58,12 +58,18 @@ class VLATrainCfg(RunCfg):
     # turned the same way in every episode of a task (BENCHMARKS.md). 0 = uniform.
     start_share: float = 0.0
     start_seconds: float = 1.0
+    # weight of the auxiliary turn loss (model.image_summary): binary cross-entropy on which
+    # way the expert turns, on the frames where it turns faster than turn_min_rate
+    turn_weight: float = 0.0
+    turn_min_rate: float = 0.3
 
     def __post_init__(self) -> None:
         from tasks import TASKS
 
         if not 0.0 <= self.start_share < 1.0:
             raise ValueError(f"train.start_share must be in [0, 1), got {self.start_share}")
+        if self.turn_weight < 0:
+            raise ValueError(f"train.turn_weight must be >= 0, got {self.turn_weight}")
         if self.start_seconds <= 0:
             raise ValueError(f"train.start_seconds must be > 0, got {self.start_seconds}")
         unknown = [t for t in self.tasks if t not in TASKS]
@@ -75,6 +81,10 @@ class VLATrainCfg(RunCfg):
 class VLARunConfig:
     model: VLAConfig = field(default_factory=VLAConfig)
     train: VLATrainCfg = field(default_factory=VLATrainCfg)
+
+    def __post_init__(self) -> None:
+        if self.train.turn_weight > 0 and not self.model.image_summary:
+            raise ValueError("train.turn_weight > 0 needs model.image_summary: true (the turn head reads it)")
 
 
 def episode_split(root: str, val_fraction: float, seed: int) -> tuple[list[str], list[str]]:
@@ -135,6 +145,14 @@ def sample_batch(rng: np.random.Generator, n: int, size: int, starts: np.ndarray
     return np.concatenate([rng.choice(starts, k), rng.integers(0, n, size - k)])
 
 
+def turn_loss(logits: torch.Tensor, chunks: torch.Tensor, min_rate: float) -> torch.Tensor:
+    """BCE of left-turn logits against the sign of each chunk's mean yaw rate, on turning frames only."""
+    wz = chunks[:, :, cmds.IDX["wz"]].mean(1)
+    mask = (wz.abs() > min_rate).float()
+    bce = torch.nn.functional.binary_cross_entropy_with_logits(logits, (wz > 0).float(), reduction="none")
+    return (bce * mask).sum() / mask.sum().clamp(min=1.0)
+
+
 def lr_at(step: int, cfg: VLATrainCfg) -> float:
     if step < cfg.warmup_steps:
         return cfg.lr * (step + 1) / cfg.warmup_steps
@@ -184,7 +202,8 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
         model.load_state_dict(blob["model"])
         opt.load_state_dict(blob["optimizer"])
         step, best, elapsed0 = blob["step"], blob["best"], blob["elapsed"]
-    net = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
+    unused = cfg.model.image_summary and tc.turn_weight == 0  # the turn head then gets no gradient
+    net = torch.nn.parallel.DistributedDataParallel(model, find_unused_parameters=unused) if world > 1 else model
     writer = SummaryWriter(str(run)) if rank == 0 else None
     gen = torch.Generator().manual_seed(tc.seed * 1000 + rank + step)
     rng = np.random.default_rng(tc.seed * 1000 + rank + step)
@@ -199,8 +218,14 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
             g["lr"] = lr_at(step, tc)
         idx = sample_batch(rng, len(train_data), tc.batch_size, starts, tc.start_share)
         b = train_data.batch(idx, device, augment=tc.augment, gen=gen)
-        logits = net(b["images"], b["text"], b["proprio"], b["targets"])
+        if tc.turn_weight > 0:
+            logits, turn = net(b["images"], b["text"], b["proprio"], b["targets"], turn=True)
+        else:
+            logits = net(b["images"], b["text"], b["proprio"], b["targets"])
         loss = torch.nn.functional.cross_entropy(logits.flatten(0, 1), b["targets"].flatten())
+        if tc.turn_weight > 0:
+            loss_turn = turn_loss(turn, b["chunks"].to(device), tc.turn_min_rate)
+            loss = loss + tc.turn_weight * loss_turn
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -212,6 +237,8 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
             writer.add_scalar("train/loss", loss.item(), step)
             writer.add_scalar("train/token_accuracy", acc, step)
             writer.add_scalar("train/lr", opt.param_groups[0]["lr"], step)
+            if tc.turn_weight > 0:
+                writer.add_scalar("train/turn_loss", loss_turn.item(), step)
             bar.set_postfix(loss=f"{loss.item():.3f}", acc=f"{acc:.2f}")
         if step % tc.eval_every == 0 or step == tc.steps:
             if rank == 0:

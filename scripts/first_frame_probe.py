@@ -1,0 +1,132 @@
+"""Diagnostic: can the planner's image encoder learn the first turn of an episode at all?
+
+    python scripts/first_frame_probe.py --scenes 400 --steps 2000 [--film] [--size 64] [--json]
+
+Renders the first egocentric frame of `--scenes` fresh scenes per task (seeds 200000+,
+seen split, both cores), labels each with the sign of the scripted expert's first yaw-rate
+command, and trains `vla.model.ImageEncoder` (+ the frozen instruction embedding, a small
+MLP head) on 85% of the scenes to predict it; it reports the turn-sign accuracy on the
+other 15% per task (frames where the expert turns faster than 0.3 rad/s). It isolates the
+grounding problem from everything else in a planner: no proprioception, no action tokens.
+On 2026-12-15 this probe reached 0.89 on held-out scenes, while planners trained on
+uniformly sampled episode frames scored a coin toss on the same question (BENCHMARKS.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+GROUNDED_TASKS = ("distinguish", "go_to", "go_through", "unload", "go_avoid")
+
+
+def render_first_frames(job: tuple[str, list[int], int]) -> dict[str, list]:
+    """First frame, instruction and the expert's first yaw rate for each seed of one task."""
+    from locomotion import constants as LC
+    from locomotion import load_walker
+    from tasks import make_task
+    from tasks.experts import make_expert
+
+    torch.set_num_threads(1)
+    name, seeds, size = job
+    walker = load_walker(None)
+    out: dict[str, list] = {"task": [], "instruction": [], "wz": [], "image": []}
+    for seed in seeds:
+        task = make_task(name, "seen", seed, walker=walker)
+        task.reset(seed)
+        out["task"].append(name)
+        out["instruction"].append(task.instruction)
+        out["wz"].append(float(make_expert(name).plan(task, task.privileged())[2]))
+        out["image"].append(task.world.render(LC.HEAD_CAMERA, size, size))
+        task.close()
+    return out
+
+
+class TurnProbe(nn.Module):
+    def __init__(self, film: bool, text_dim: int = 384, hidden: int = 256) -> None:
+        super().__init__()
+        from vla.model import ImageEncoder
+
+        self.image = ImageEncoder(hidden, 4, film_dim=text_dim if film else 0)
+        self.text = nn.Linear(text_dim, hidden)
+        self.head = nn.Sequential(nn.Linear(hidden * 17, hidden), nn.GELU(), nn.Linear(hidden, 1))
+
+    def forward(self, images: torch.Tensor, text: torch.Tensor) -> torch.Tensor:
+        x = torch.cat([self.image(images, text).flatten(1), self.text(text)], dim=1)
+        return self.head(x)[:, 0]
+
+
+def main(argv: list[str] | None = None) -> dict:
+    from vla.data import augment_images
+    from vla.text import make_text_encoder
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scenes", type=int, default=400, help="scenes per task")
+    ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--size", type=int, default=64, help="image side in pixels")
+    ap.add_argument("--film", action="store_true", help="FiLM-condition the image encoder on the instruction")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    torch.manual_seed(0)
+    t0 = time.time()
+    seeds = list(range(200000, 200000 + args.scenes))
+    jobs = [(n, seeds[k :: args.workers], args.size) for n in GROUNDED_TASKS for k in range(args.workers)]
+    frames: dict[str, list] = {"task": [], "instruction": [], "wz": [], "image": []}
+    with ProcessPoolExecutor(args.workers) as pool:
+        for part in pool.map(render_first_frames, jobs):
+            for k, v in part.items():
+                frames[k] += v
+    render_s = time.time() - t0
+    images = torch.from_numpy(np.stack(frames["image"]))
+    wz = torch.tensor(frames["wz"])
+    tasks = np.array(frames["task"])
+    turning, left = wz.abs() > 0.3, (wz > 0).float()
+    text_encoder = make_text_encoder("minilm")
+    unique = sorted(set(frames["instruction"]))
+    table = text_encoder.encode(unique)
+    text = table[torch.tensor([unique.index(t) for t in frames["instruction"]])]
+    perm = torch.from_numpy(np.random.default_rng(0).permutation(len(wz)))
+    n_val = len(wz) * 15 // 100
+    val, train = perm[:n_val], perm[n_val:]
+    train = train[turning[train]]
+    val = val[turning[val]]
+    probe = TurnProbe(args.film)
+    opt = torch.optim.AdamW(probe.parameters(), 3e-4, weight_decay=0.05)
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(args.steps):
+        b = train[torch.randint(len(train), (64,), generator=gen)]
+        logits = probe(augment_images(images[b], gen, shift=max(1, args.size // 32)), text[b])
+        loss = nn.functional.binary_cross_entropy_with_logits(logits, left[b])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        hit = ((probe(images[val], text[val]) > 0).float() == left[val]).numpy()
+    vt = tasks[val.numpy()]
+    result = {
+        "val_turn_accuracy": float(hit.mean()),
+        "val_turn_accuracy_per_task": {t: float(hit[vt == t].mean()) for t in GROUNDED_TASKS if (vt == t).any()},
+        "val_frames": int(len(val)),
+        "train_frames": int(len(train)),
+        "film": args.film,
+        "size": args.size,
+        "render_s": render_s,
+        "wall_s": time.time() - t0,
+    }
+    print(json.dumps(result, indent=None if args.json else 2))
+    return result
+
+
+if __name__ == "__main__":
+    main()
