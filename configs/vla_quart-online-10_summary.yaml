@@ -20,6 +20,7 @@ train:
   start_share: 0.3
   start_seconds: 1.0
   turn_weight: 1.0
+  turn_pretrain_steps: 2500
   steps: 4000
   batch_size: 64
   eval_every: 500

@@ -369,3 +369,25 @@ def test_turn_loss_counts_only_turning_frames():
     with pytest.raises(ConfigError, match="image_summary"):
         load_config(VLARunConfig, "configs/vla_quick.yaml", ["train.turn_weight=1.0"])
     load_config(VLARunConfig, "configs/vla_quick.yaml", ["train.turn_weight=1.0", "model.image_summary=true"])
+
+
+def test_turn_pretraining_fits_start_frames_and_touches_only_the_image_path(tmp_path):
+    from vla.data import PlannerData
+    from vla.train import VLATrainCfg, pretrain_turn
+
+    make_fake_dataset(tmp_path / "ds", n=6, turn=0.8)  # 3 episodes turn left, 3 right
+    torch.manual_seed(0)
+    vocab = BinVocab()
+    data = PlannerData(str(tmp_path / "ds"), vocab, HashingEncoder())
+    model = VLAModel(VLAConfig(variant="quart", image_summary=True, **TINY), vocab.vocab_size, 12)
+    before = {k: v.clone() for k, v in model.state_dict().items()}
+    starts = data.start_indices(0.1)
+    tc = VLATrainCfg(turn_pretrain_steps=60, batch_size=16, augment=False, log_root=str(tmp_path))
+    pretrain_turn(model, data, starts, tc, "cpu")
+    changed = {k.split(".")[0] for k, v in model.state_dict().items() if not torch.equal(v, before[k])}
+    assert changed == {"image", "summary", "turn_head"}
+    b = data.batch(starts, "cpu")
+    with torch.no_grad():
+        logits = model.turn_logits(model.prefix(b["images"], b["text"], b["proprio"]))
+    wz = b["chunks"][:, :, cmds.IDX["wz"]].mean(1)
+    assert torch.equal(logits > 0, wz > 0)

@@ -62,6 +62,10 @@ class VLATrainCfg(RunCfg):
     # way the expert turns, on the frames where it turns faster than turn_min_rate
     turn_weight: float = 0.0
     turn_min_rate: float = 0.3
+    # before the main loop, train only the image encoder, summary token and turn head on the
+    # turning episode-start frames for this many steps: grounding the instruction first, on
+    # its own, is what a probe learns quickly (scripts/first_frame_probe.py)
+    turn_pretrain_steps: int = 0
 
     def __post_init__(self) -> None:
         from tasks import TASKS
@@ -83,8 +87,10 @@ class VLARunConfig:
     train: VLATrainCfg = field(default_factory=VLATrainCfg)
 
     def __post_init__(self) -> None:
-        if self.train.turn_weight > 0 and not self.model.image_summary:
-            raise ValueError("train.turn_weight > 0 needs model.image_summary: true (the turn head reads it)")
+        if (self.train.turn_weight > 0 or self.train.turn_pretrain_steps > 0) and not self.model.image_summary:
+            raise ValueError(
+                "train.turn_weight / turn_pretrain_steps > 0 need model.image_summary: true (the turn head reads it)"
+            )
 
 
 def episode_split(root: str, val_fraction: float, seed: int) -> tuple[list[str], list[str]]:
@@ -153,6 +159,34 @@ def turn_loss(logits: torch.Tensor, chunks: torch.Tensor, min_rate: float) -> to
     return (bce * mask).sum() / mask.sum().clamp(min=1.0)
 
 
+def pretrain_turn(model, data: PlannerData, starts: np.ndarray, tc: VLATrainCfg, device, rank: int = 0) -> None:
+    """Warm-start the image encoder + summary token on the first-turn question alone.
+
+    Only the turning episode-start frames, only the turn loss, only those modules. Under
+    DDP every rank runs it and the wrapper then broadcasts rank 0's weights.
+    """
+    wz = data.chunks[starts, :, cmds.IDX["wz"]].mean(1).numpy()
+    pool = starts[np.abs(wz) > tc.turn_min_rate]
+    if len(pool) == 0:
+        raise ValueError("train.turn_pretrain_steps: no turning episode-start frames in the training data")
+    params = [*model.image.parameters(), *model.summary.parameters(), *model.turn_head.parameters()]
+    opt = torch.optim.AdamW(params, lr=3e-4, weight_decay=0.05)
+    gen = torch.Generator().manual_seed(tc.seed * 1000 + rank + 7)
+    rng = np.random.default_rng(tc.seed * 1000 + rank + 7)
+    writer = SummaryWriter(str(Path(tc.log_root) / tc.experiment)) if rank == 0 else None
+    for k in tqdm(range(tc.turn_pretrain_steps), desc="turn pre-training", disable=rank != 0):
+        b = data.batch(rng.choice(pool, tc.batch_size), device, augment=tc.augment, gen=gen)
+        logits = model.turn_logits(model.prefix(b["images"], b["text"], b["proprio"]))
+        loss = turn_loss(logits, b["chunks"].to(device), tc.turn_min_rate)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        if writer is not None and (k + 1) % 10 == 0:
+            writer.add_scalar("pretrain/turn_loss", loss.item(), k + 1)
+    if writer is not None:
+        writer.close()
+
+
 def lr_at(step: int, cfg: VLATrainCfg) -> float:
     if step < cfg.warmup_steps:
         return cfg.lr * (step + 1) / cfg.warmup_steps
@@ -202,6 +236,8 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
         model.load_state_dict(blob["model"])
         opt.load_state_dict(blob["optimizer"])
         step, best, elapsed0 = blob["step"], blob["best"], blob["elapsed"]
+    if step == 0 and tc.turn_pretrain_steps > 0:
+        pretrain_turn(model, train_data, starts, tc, device, rank)
     unused = cfg.model.image_summary and tc.turn_weight == 0  # the turn head then gets no gradient
     net = torch.nn.parallel.DistributedDataParallel(model, find_unused_parameters=unused) if world > 1 else model
     writer = SummaryWriter(str(run)) if rank == 0 else None
