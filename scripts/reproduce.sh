@@ -21,9 +21,9 @@ fi
 
 # expert demonstrations: 6 tasks x 100 seeds, seen split (~5 min)
 python -m tasks.collect --out data/quard --tasks all --splits seen --episodes 100 --workers 2 --json
-# (the experiment preset configs/vla_quart-online-10_dart.yaml also needs DART-style recovery
-#  data, ~12 min: python -m tasks.collect --out data/quard_dart --tasks all --splits seen
-#  --episodes 300 --noise 0.8 --seed-base 1000 --workers 2 --json)
+# DART-style recovery data (expert + correlated velocity noise, clean labels), used by
+# configs/vla_quart-online-10.yaml (train.extra_data) and the experiment presets (~12 min)
+python -m tasks.collect --out data/quard_dart --tasks all --splits seen --episodes 300 --noise 0.8 --seed-base 1000 --workers 2 --json
 
 # ACD tokenizers (~6 + 6 + 40 min)
 for n in 1 5 10; do
@@ -31,7 +31,8 @@ for n in 1 5 10; do
 done
 python -m acd.bench --json
 
-# planners on one backbone (~20-25 min each at 2 threads, 3000 steps)
+# planners on one backbone (~20-25 min each at 2 threads, 3000 steps; quart-online-10:
+# 2500 steps of first-turn pre-training + 4000 steps on both datasets, ~25 min)
 for v in quart quart-online-1 quart-online-5 quart-online-10; do
   python -m vla.train --config "configs/vla_${v}.yaml"
 done
