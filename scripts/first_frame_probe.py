@@ -8,8 +8,8 @@ command, and trains `vla.model.ImageEncoder` (+ the frozen instruction embedding
 MLP head) on 85% of the scenes to predict it; it reports the turn-sign accuracy on the
 other 15% per task (frames where the expert turns faster than 0.3 rad/s). It isolates the
 grounding problem from everything else in a planner: no proprioception, no action tokens.
-On 2026-12-15 this probe reached 0.89 on held-out scenes, while planners trained on
-uniformly sampled episode frames scored a coin toss on the same question (BENCHMARKS.md).
+On 2026-12-15 (`--film`) this probe reached 0.92 on held-out scenes, while planners trained
+on uniformly sampled episode frames scored a coin toss on the same question (BENCHMARKS.md).
 """
 
 from __future__ import annotations
@@ -83,10 +83,16 @@ def main(argv: list[str] | None = None) -> dict:
     seeds = list(range(200000, 200000 + args.scenes))
     jobs = [(n, seeds[k :: args.workers], args.size) for n in GROUNDED_TASKS for k in range(args.workers)]
     frames: dict[str, list] = {"task": [], "instruction": [], "wz": [], "image": []}
-    with ProcessPoolExecutor(args.workers) as pool:
-        for part in pool.map(render_first_frames, jobs):
-            for k, v in part.items():
-                frames[k] += v
+    if args.workers > 1:
+        with ProcessPoolExecutor(args.workers) as pool:
+            parts = list(pool.map(render_first_frames, jobs))
+    else:
+        threads = torch.get_num_threads()  # the renderer sets 1 for its worker processes
+        parts = [render_first_frames(job) for job in jobs]
+        torch.set_num_threads(threads)
+    for part in parts:
+        for k, v in part.items():
+            frames[k] += v
     render_s = time.time() - t0
     images = torch.from_numpy(np.stack(frames["image"]))
     wz = torch.tensor(frames["wz"])

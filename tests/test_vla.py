@@ -369,6 +369,8 @@ def test_turn_loss_counts_only_turning_frames():
     with pytest.raises(ConfigError, match="image_summary"):
         load_config(VLARunConfig, "configs/vla_quick.yaml", ["train.turn_weight=1.0"])
     load_config(VLARunConfig, "configs/vla_quick.yaml", ["train.turn_weight=1.0", "model.image_summary=true"])
+    with pytest.raises(ConfigError, match="turn_pretrain_steps"):
+        load_config(VLARunConfig, "configs/vla_quick.yaml", ["train.turn_pretrain_steps=-1"])
 
 
 def test_turn_pretraining_fits_start_frames_and_touches_only_the_image_path(tmp_path):
@@ -391,3 +393,15 @@ def test_turn_pretraining_fits_start_frames_and_touches_only_the_image_path(tmp_
         logits = model.turn_logits(model.prefix(b["images"], b["text"], b["proprio"]))
     wz = b["chunks"][:, :, cmds.IDX["wz"]].mean(1)
     assert torch.equal(logits > 0, wz > 0)
+
+
+@pytest.mark.skipif(not SHIPPED_WALKER.is_file(), reason="no shipped walker")
+def test_first_frame_probe_script_runs(capsys):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("probe", Path(__file__).parents[1] / "scripts/first_frame_probe.py")
+    probe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(probe)
+    out = probe.main(["--scenes", "4", "--steps", "3", "--workers", "1", "--film", "--json"])
+    assert 0.0 <= out["val_turn_accuracy"] <= 1.0 and out["train_frames"] > 0
+    assert set(out["val_turn_accuracy_per_task"]) <= set(probe.GROUNDED_TASKS)

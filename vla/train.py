@@ -72,8 +72,11 @@ class VLATrainCfg(RunCfg):
 
         if not 0.0 <= self.start_share < 1.0:
             raise ValueError(f"train.start_share must be in [0, 1), got {self.start_share}")
-        if self.turn_weight < 0:
-            raise ValueError(f"train.turn_weight must be >= 0, got {self.turn_weight}")
+        if self.turn_weight < 0 or self.turn_pretrain_steps < 0:
+            raise ValueError(
+                f"train.turn_weight and train.turn_pretrain_steps must be >= 0, got "
+                f"{self.turn_weight} and {self.turn_pretrain_steps}"
+            )
         if self.start_seconds <= 0:
             raise ValueError(f"train.start_seconds must be > 0, got {self.start_seconds}")
         unknown = [t for t in self.tasks if t not in TASKS]
