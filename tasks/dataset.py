@@ -11,7 +11,10 @@ episode) and ``episodes/<task>/<split>/<seed>.npz`` for successful expert episod
 - ``position`` (T, 3), ``yaw`` (T,) float32, privileged robot pose after each step,
 - ``images`` (K, H, W, 3) uint8 egocentric frames every ``image_every`` steps and
   ``image_steps`` (K,) int32, the step index each frame was taken at,
-- ``meta``: a JSON string (task, split, seed, instruction, success, failure, length, version).
+- ``meta``: a JSON string (task, split, seed, instruction, success, failure, length, version;
+  since 2026-12-15 also ``referent_xy``, the privileged position of what the instruction
+  names; older episodes recover it with ``make_task(task, split, seed).generate()`` +
+  ``referent_xy()``, which draws the same layout without building the scene).
 
 Why compressed npz per episode: numpy only, one file = one atomic unit (written to a
 temporary name and renamed), trivially resumable and parallel (workers never share a
