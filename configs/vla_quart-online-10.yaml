@@ -4,7 +4,7 @@
 # of the image path, a third of every batch from episode starts, and the DART-style
 # recovery data next to the clean episodes (collect it first:
 #   python -m tasks.collect --out data/quard_dart --tasks all --splits seen --episodes 300 --noise 0.8 --seed-base 1000).
-# The other variants still use the recipe of 2026-12-14 (their configs).
+# quart (configs/vla_quart.yaml) uses the same recipe; quart-online-1 and -5 still that of 2026-12-14.
 model:
   variant: quart-online-10
   hidden: 256

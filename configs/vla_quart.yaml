@@ -1,14 +1,29 @@
-# Planner variant quart on the shared backbone (same data, same size, same schedule).
+# Planner variant quart (the QUART baseline) on the shared backbone. Since 2026-12-15 (fourth session)
+# trained to ground the instruction (BENCHMARKS.md, "Grounding the first turn"): the
+# image-summary token with its auxiliary turn head, 2500 steps of first-turn pre-training
+# of the image path, a third of every batch from episode starts, and the DART-style
+# recovery data next to the clean episodes (collect it first:
+#   python -m tasks.collect --out data/quard_dart --tasks all --splits seen --episodes 300 --noise 0.8 --seed-base 1000).
+# The same recipe as configs/vla_quart-online-10.yaml; quart-online-1 and -5 still use the recipe of 2026-12-14.
 model:
   variant: quart
   hidden: 256
   layers: 4
   heads: 4
   text_encoder: minilm
+  proprio_command: false
+  film: true
+  image_summary: true
 train:
   data: data/quard
-  steps: 3000
+  extra_data: [data/quard_dart]
+  start_share: 0.3
+  start_seconds: 1.0
+  turn_weight: 1.0
+  turn_pretrain_steps: 2500
+  steps: 4000
   batch_size: 64
+  eval_every: 500
   max_minutes: 45.0
   experiment: vla_quart
   export: vla/assets/quart.pt
