@@ -5,7 +5,7 @@
 # - the executed command and the measured velocities hidden from the planner (no copying),
 # - the instruction FiLM-conditions the image encoder, max-pooled image tokens.
 # 4000 steps took 23.5 min on 2 cores (shared with evaluations); none of it raised closed-loop success or the
-# first-turn agreement over the shipped planner. Any other variant: model.variant=quart ...
+# first-turn agreement over the planner shipped then (until the fourth session of 2026-12-15). Any other variant: model.variant=quart ...
 model:
   variant: quart-online-10
   hidden: 256

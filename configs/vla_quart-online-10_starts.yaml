@@ -1,8 +1,10 @@
 # Experiment preset: quart-online-10 trained with a third of every batch drawn from episode
 # starts (train.start_share), where the planner has to find the named object in the image
-# (BENCHMARKS.md, "Planner experiments"). A probe that sees only first frames learns the
-# first turn on held-out scenes (distinguish 0.97, go_to 0.83, go_through 0.93, unload 1.0);
-# the planners trained on uniform samples, where such frames are ~2%, did not.
+# (BENCHMARKS.md, "Grounding the first turn"). A probe that sees only first frames learns
+# the first turn on held-out scenes (scripts/first_frame_probe.py: 0.92); the planners
+# trained on uniform samples, where such frames are ~2%, did not. This preset alone did not
+# either (0.58 after 3000 steps); the shipped configs/vla_quart-online-10.yaml adds the
+# image-summary token and its first-turn pre-training.
 # Needs the DART-style episodes too:
 #   python -m tasks.collect --out data/quard_dart --tasks all --splits seen --episodes 300 --noise 0.8 --seed-base 1000
 model:
