@@ -131,20 +131,23 @@ def evaluate(model, data: PlannerData, vocab, device, max_samples: int = 1024) -
     }
 
 
+def mean_yaw_rate(chunks: torch.Tensor) -> torch.Tensor:
+    """[B, T, 12] command chunks -> [B] mean yaw rate: the turn a chunk makes (+ = left)."""
+    return chunks[:, :, cmds.IDX["wz"]].mean(1)
+
+
 def start_turn_agreement(model, data: PlannerData, vocab, device, allowed, min_rate: float = 0.3) -> dict:
     """On the first frame of each episode where the expert turns (|yaw rate| > min_rate): does
     the decoded answer turn the same way? 0.5 = a coin toss: the instruction is not grounded."""
     idx = data.start_indices(seconds=1e-9)
-    wz = cmds.IDX["wz"]
-    label = data.chunks[idx, :, wz].mean(1).numpy()
-    idx = idx[np.abs(label) > min_rate]
+    idx = idx[mean_yaw_rate(data.chunks[idx]).abs().numpy() > min_rate]
     if len(idx) == 0:
         return {}
     hits = []
     for s in range(0, len(idx), 128):
         b = data.batch(idx[s : s + 128], device)
         decoded = vocab.decode(model.generate(b["images"], b["text"], b["proprio"], allowed).cpu())
-        hits.append(np.sign(decoded[:, :, wz].mean(1).numpy()) == np.sign(b["chunks"][:, :, wz].mean(1).numpy()))
+        hits.append((mean_yaw_rate(decoded).sign() == mean_yaw_rate(b["chunks"]).sign()).numpy())
     return {"start_turn_agreement": float(np.concatenate(hits).mean()), "start_turn_frames": float(len(idx))}
 
 
@@ -156,27 +159,27 @@ def sample_batch(rng: np.random.Generator, n: int, size: int, starts: np.ndarray
 
 def turn_loss(logits: torch.Tensor, chunks: torch.Tensor, min_rate: float) -> torch.Tensor:
     """BCE of left-turn logits against the sign of each chunk's mean yaw rate, on turning frames only."""
-    wz = chunks[:, :, cmds.IDX["wz"]].mean(1)
+    wz = mean_yaw_rate(chunks)
     mask = (wz.abs() > min_rate).float()
     bce = torch.nn.functional.binary_cross_entropy_with_logits(logits, (wz > 0).float(), reduction="none")
     return (bce * mask).sum() / mask.sum().clamp(min=1.0)
 
 
-def pretrain_turn(model, data: PlannerData, starts: np.ndarray, tc: VLATrainCfg, device, rank: int = 0) -> None:
+def pretrain_turn(
+    model, data: PlannerData, starts: np.ndarray, tc: VLATrainCfg, device, rank: int = 0, writer=None
+) -> None:
     """Warm-start the image encoder + summary token on the first-turn question alone.
 
     Only the turning episode-start frames, only the turn loss, only those modules. Under
     DDP every rank runs it and the wrapper then broadcasts rank 0's weights.
     """
-    wz = data.chunks[starts, :, cmds.IDX["wz"]].mean(1).numpy()
-    pool = starts[np.abs(wz) > tc.turn_min_rate]
+    pool = starts[mean_yaw_rate(data.chunks[starts]).abs().numpy() > tc.turn_min_rate]
     if len(pool) == 0:
         raise ValueError("train.turn_pretrain_steps: no turning episode-start frames in the training data")
     params = [*model.image.parameters(), *model.summary.parameters(), *model.turn_head.parameters()]
     opt = torch.optim.AdamW(params, lr=3e-4, weight_decay=0.05)
     gen = torch.Generator().manual_seed(tc.seed * 1000 + rank + 7)
     rng = np.random.default_rng(tc.seed * 1000 + rank + 7)
-    writer = SummaryWriter(str(Path(tc.log_root) / tc.experiment)) if rank == 0 else None
     for k in tqdm(range(tc.turn_pretrain_steps), desc="turn pre-training", disable=rank != 0):
         b = data.batch(rng.choice(pool, tc.batch_size), device, augment=tc.augment, gen=gen)
         logits = model.turn_logits(model.prefix(b["images"], b["text"], b["proprio"]))
@@ -186,8 +189,6 @@ def pretrain_turn(model, data: PlannerData, starts: np.ndarray, tc: VLATrainCfg,
         opt.step()
         if writer is not None and (k + 1) % 10 == 0:
             writer.add_scalar("pretrain/turn_loss", loss.item(), k + 1)
-    if writer is not None:
-        writer.close()
 
 
 def lr_at(step: int, cfg: VLATrainCfg) -> float:
@@ -239,11 +240,11 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
         model.load_state_dict(blob["model"])
         opt.load_state_dict(blob["optimizer"])
         step, best, elapsed0 = blob["step"], blob["best"], blob["elapsed"]
+    writer = SummaryWriter(str(run)) if rank == 0 else None
     if step == 0 and tc.turn_pretrain_steps > 0:
-        pretrain_turn(model, train_data, starts, tc, device, rank)
+        pretrain_turn(model, train_data, starts, tc, device, rank, writer)
     unused = cfg.model.image_summary and tc.turn_weight == 0  # the turn head then gets no gradient
     net = torch.nn.parallel.DistributedDataParallel(model, find_unused_parameters=unused) if world > 1 else model
-    writer = SummaryWriter(str(run)) if rank == 0 else None
     gen = torch.Generator().manual_seed(tc.seed * 1000 + rank + step)
     rng = np.random.default_rng(tc.seed * 1000 + rank + step)
     t0 = time.time()
