@@ -405,3 +405,24 @@ def test_first_frame_probe_script_runs(capsys):
     out = probe.main(["--scenes", "4", "--steps", "3", "--workers", "1", "--film", "--json"])
     assert 0.0 <= out["val_turn_accuracy"] <= 1.0 and out["train_frames"] > 0
     assert set(out["val_turn_accuracy_per_task"]) <= set(probe.GROUNDED_TASKS)
+
+
+def test_target_shift_labels_a_frame_with_later_commands(tmp_path):
+    from locomotion.config import ConfigError
+    from vla.data import PlannerData
+    from vla.train import VLARunConfig
+
+    fake_episode(tmp_path / "ds", "go_to", 0, steps=40)  # command row i = arange(12) + i; frames every 5 steps
+    plain = PlannerData(str(tmp_path / "ds"), BinVocab(), HashingEncoder())
+    shifted = PlannerData(str(tmp_path / "ds"), BinVocab(), HashingEncoder(), target_shift=10)
+    steps = plain.ds.index[:, 2]
+    assert torch.equal(plain.chunks[:, 0, 0], torch.tensor(steps, dtype=torch.float32))
+    # each frame's label starts 10 steps later, held at the episode's last command past its end
+    assert torch.equal(shifted.chunks[:, 0, 0], torch.tensor(np.minimum(steps + 10, 39), dtype=torch.float32))
+    assert torch.equal(shifted.proprio, plain.proprio) and torch.equal(
+        shifted.images(np.arange(3)), plain.images(np.arange(3))
+    )
+    with pytest.raises(ValueError, match="target_shift"):
+        PlannerData(str(tmp_path / "ds"), BinVocab(), HashingEncoder(), target_shift=-1)
+    with pytest.raises(ConfigError, match="target_shift_steps"):
+        load_config(VLARunConfig, "configs/vla_quick.yaml", ["train.target_shift_steps=-2"])

@@ -24,8 +24,15 @@ class PlannerData:
         tasks: list[str] | None = None,
         splits: list[str] | None = ("seen",),
         extra: tuple[tuple[str, list[str] | None], ...] = (),
+        target_shift: int = 0,
     ) -> None:
-        """`extra`: more (root, episodes) sources merged in, e.g. a DART-style dataset."""
+        """`extra`: more (root, episodes) sources merged in, e.g. a DART-style dataset.
+
+        `target_shift` > 0 labels the frame at step s with the commands from s + shift on:
+        under a latency of `shift` control steps that is when its answer is executed.
+        """
+        if target_shift < 0:
+            raise ValueError(f"target_shift must be >= 0, got {target_shift}")
         sources = [(root, episodes), *extra]
         for k, (src, eps) in enumerate(sources):
             ds = ChunkDataset(
@@ -42,7 +49,7 @@ class PlannerData:
         n = len(self.ds)
         if n == 0:
             raise ValueError(f"no samples in {root} for these episodes")
-        chunks = np.stack([self.ds.chunk(int(e), int(s)) for e, _, s in self.ds.index])
+        chunks = np.stack([self.ds.chunk(int(e), int(s) + target_shift) for e, _, s in self.ds.index])
         self.chunks = torch.tensor(chunks, dtype=torch.float32)
         self.targets = torch.cat([vocab.encode(self.chunks[i : i + 4096]) for i in range(0, n, 4096)])
         texts = [ep.meta["instruction"] for ep in self.ds.episodes]

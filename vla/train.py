@@ -66,6 +66,11 @@ class VLATrainCfg(RunCfg):
     # turning episode-start frames for this many steps: grounding the instruction first, on
     # its own, is what a probe learns quickly (scripts/first_frame_probe.py)
     turn_pretrain_steps: int = 0
+    # Label the frame at step s with the expert's commands from s + target_shift_steps on.
+    # Under a latency of L control steps a query's answer is executed L steps after its
+    # image was taken; trained on unshifted chunks the planner then acts on a world that
+    # has moved on (it over-turns). 10 = the fuyu-8b profile's 0.2 s for quart-online-10.
+    target_shift_steps: int = 0
 
     def __post_init__(self) -> None:
         from tasks import TASKS
@@ -77,6 +82,8 @@ class VLATrainCfg(RunCfg):
                 f"train.turn_weight and train.turn_pretrain_steps must be >= 0, got "
                 f"{self.turn_weight} and {self.turn_pretrain_steps}"
             )
+        if self.target_shift_steps < 0:
+            raise ValueError(f"train.target_shift_steps must be >= 0, got {self.target_shift_steps}")
         if self.start_seconds <= 0:
             raise ValueError(f"train.start_seconds must be > 0, got {self.start_seconds}")
         unknown = [t for t in self.tasks if t not in TASKS]
@@ -214,11 +221,26 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
     train_eps, val_eps = episode_split(tc.data, tc.val_fraction, tc.seed)
     extra = [(root, *episode_split(root, tc.val_fraction, tc.seed)) for root in tc.extra_data]
     only = tc.tasks or None
+    shift = tc.target_shift_steps
     train_data = PlannerData(
-        tc.data, vocab, text, episodes=train_eps, tasks=only, extra=tuple((r, t) for r, t, _ in extra)
+        tc.data,
+        vocab,
+        text,
+        episodes=train_eps,
+        tasks=only,
+        extra=tuple((r, t) for r, t, _ in extra),
+        target_shift=shift,
     )
     val_data = (
-        PlannerData(tc.data, vocab, text, episodes=val_eps, tasks=only, extra=tuple((r, v) for r, _, v in extra if v))
+        PlannerData(
+            tc.data,
+            vocab,
+            text,
+            episodes=val_eps,
+            tasks=only,
+            extra=tuple((r, v) for r, _, v in extra if v),
+            target_shift=shift,
+        )
         if val_eps
         else train_data
     )
@@ -293,6 +315,7 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
                     "train_samples": len(train_data),
                     "wall_minutes": (elapsed0 + time.time() - t0) / 60,
                     "world_size": world,
+                    "target_shift_steps": shift,
                 }
                 if metrics["command_mae"] < best:
                     best = metrics["command_mae"]
