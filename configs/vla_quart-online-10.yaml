@@ -4,6 +4,9 @@
 # of the image path, a third of every batch from episode starts, and the DART-style
 # recovery data next to the clean episodes (collect it first:
 #   python -m tasks.collect --out data/quard_dart --tasks all --splits seen --episodes 300 --noise 0.8 --seed-base 1000).
+# Since the fifth session (2026-12-15) its labels are latency-shifted: the frame at step s is
+# labelled with the expert's commands from s + 10 on, because under the fuyu-8b profile
+# (0.2 s per query) that is when its answer is executed (BENCHMARKS.md, "Latency-shifted labels").
 # quart (configs/vla_quart.yaml) uses the same recipe; quart-online-1 and -5 still that of 2026-12-14.
 model:
   variant: quart-online-10
@@ -21,6 +24,7 @@ train:
   start_seconds: 1.0
   turn_weight: 1.0
   turn_pretrain_steps: 2500
+  target_shift_steps: 10
   steps: 4000
   batch_size: 64
   eval_every: 500

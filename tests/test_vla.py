@@ -280,7 +280,9 @@ def test_shipped_planner_matches_its_config(variant):
     if not shipped_path(variant).exists():
         pytest.skip("no shipped planner")
     cfg = load_config(VLARunConfig, f"configs/vla_{variant}.yaml")
-    assert asdict(load_planner(variant).model.cfg) == asdict(cfg.model)
+    planner = load_planner(variant)
+    assert asdict(planner.model.cfg) == asdict(cfg.model)
+    assert planner.info.get("target_shift_steps", 0) == cfg.train.target_shift_steps
 
 
 def test_train_tasks_filter_is_checked_and_applied(tmp_path):
@@ -426,3 +428,33 @@ def test_target_shift_labels_a_frame_with_later_commands(tmp_path):
         PlannerData(str(tmp_path / "ds"), BinVocab(), HashingEncoder(), target_shift=-1)
     with pytest.raises(ConfigError, match="target_shift_steps"):
         load_config(VLARunConfig, "configs/vla_quick.yaml", ["train.target_shift_steps=-2"])
+
+
+def test_bench_scores_a_shifted_planner_against_its_own_labels(tmp_path):
+    from tasks.dataset import read_meta, write_episode
+    from vla.bench import validation_scores
+
+    for seed in range(8):  # vx ramps over each episode, so a shifted label differs from the frame's own
+        path = fake_episode(tmp_path, "go_to", seed, steps=40)
+        arrays = {
+            "commands": np.stack([cmds.make_command("trot", vx=v) for v in np.linspace(-1, 1, 40)]).astype(np.float32),
+            "proprio": np.zeros((40, 23), np.float32),
+            "position": np.zeros((40, 3), np.float32),
+            "yaw": np.zeros(40, np.float32),
+            "images": np.random.default_rng(seed).integers(0, 255, (8, 64, 64, 3), dtype=np.uint8),
+            "image_steps": np.arange(0, 40, 5, dtype=np.int32),
+        }
+        write_episode(path, arrays, read_meta(path))
+    torch.manual_seed(0)
+    vocab = BinVocab()
+    planner = Planner(
+        VLAModel(VLAConfig(variant="quart", **TINY), vocab.vocab_size, 12), vocab, text_encoder=HashingEncoder()
+    )
+    planner.info = {}
+    plain = validation_scores(planner, str(tmp_path), 64)
+    assert plain["target_shift_steps"] == 0 and plain["val_command_mae"] == plain["val_command_mae_unshifted"]
+    planner.info = {"target_shift_steps": 10}
+    shifted = validation_scores(planner, str(tmp_path), 64)
+    assert shifted["target_shift_steps"] == 10
+    assert shifted["val_command_mae_unshifted"] == plain["val_command_mae"]
+    assert abs(shifted["val_command_mae"] - plain["val_command_mae"]) > 1e-4

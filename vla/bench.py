@@ -11,7 +11,9 @@ conditions) with
 (commands/s over quart's) and the checkpoint's validation decoded-command MAE. With the
 dataset present (`--data`, default data/quard) the shipped planners are also scored on
 the held-out episodes of training: `val_command_mae` (over each variant's whole chunk)
-and `val_first_command_mae` (the first command only: the same horizon for every variant).
+and `val_first_command_mae` (the first command only: the same horizon for every variant),
+both against the labels the planner was trained on (`target_shift_steps` after the frame),
+and the same against the unshifted commands (`val_command_mae_unshifted`, ...).
 `--untrained` times freshly initialised models of the shipped configs (latency does not
 depend on the weights) when no trained planners exist yet.
 
@@ -130,15 +132,26 @@ def first_turn_agreement(planner: Planner, seeds: int, seed0: int = 100000, min_
 
 
 def validation_scores(planner: Planner, data_root: str, max_samples: int) -> dict:
-    """Decoded-command MAE of a trained planner on the training run's held-out episodes."""
+    """Decoded-command MAE of a trained planner on the training run's held-out episodes.
+
+    `val_command_mae` scores the labels the planner was trained on (its checkpoint's
+    `target_shift_steps`: the commands from that many steps after the frame);
+    `val_command_mae_unshifted` scores the commands from the frame's own step on.
+    """
     from vla.data import PlannerData
     from vla.train import VLATrainCfg, episode_split, evaluate
 
     tc = VLATrainCfg()
     _, val_eps = episode_split(data_root, tc.val_fraction, tc.seed)
-    data = PlannerData(data_root, planner.vocab, planner.text, episodes=val_eps)
-    m = evaluate(planner.model, data, planner.vocab, planner.device, max_samples=max_samples)
-    return {"val_command_mae": m["command_mae"], "val_first_command_mae": m["first_command_mae"]}
+    shift = int(getattr(planner, "info", {}).get("target_shift_steps", 0))
+    out: dict = {"target_shift_steps": shift}
+    for key, s in (("", shift), ("_unshifted", 0)):
+        if s != shift or not key:  # an unshifted planner's two scores are one
+            data = PlannerData(data_root, planner.vocab, planner.text, episodes=val_eps, target_shift=s)
+            m = evaluate(planner.model, data, planner.vocab, planner.device, max_samples=max_samples)
+        out[f"val_command_mae{key}"] = m["command_mae"]
+        out[f"val_first_command_mae{key}"] = m["first_command_mae"]
+    return out
 
 
 def main(argv: list[str] | None = None) -> None:
