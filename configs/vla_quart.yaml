@@ -4,6 +4,11 @@
 # of the image path, a third of every batch from episode starts, and the DART-style
 # recovery data next to the clean episodes (collect it first:
 #   python -m tasks.collect --out data/quard_dart --tasks all --splits seen --episodes 300 --noise 0.8 --seed-base 1000).
+# Since the fifth session (2026-12-15) its labels are latency-shifted like quart-online-10's,
+# by its own latency: under fuyu-8b a 12-token answer takes 0.5 s = 25 control steps, so the
+# frame at step s is labelled with the expert's command at s + 25 (BENCHMARKS.md,
+# "Latency-shifted labels"). The baseline is trained for the latency it runs under, as
+# quart-online-10 is for its own; the comparison is then of the action vocabularies alone.
 # The same recipe as configs/vla_quart-online-10.yaml; quart-online-1 and -5 still use the recipe of 2026-12-14.
 model:
   variant: quart
@@ -21,6 +26,7 @@ train:
   start_seconds: 1.0
   turn_weight: 1.0
   turn_pretrain_steps: 2500
+  target_shift_steps: 25
   steps: 4000
   batch_size: 64
   eval_every: 500
