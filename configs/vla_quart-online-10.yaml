@@ -7,7 +7,7 @@
 # Since the fifth session (2026-12-15) its labels are latency-shifted: the frame at step s is
 # labelled with the expert's commands from s + 10 on, because under the fuyu-8b profile
 # (0.2 s per query) that is when its answer is executed (BENCHMARKS.md, "Latency-shifted labels").
-# quart (configs/vla_quart.yaml) uses the same recipe; quart-online-1 and -5 still that of 2026-12-14.
+# quart (configs/vla_quart.yaml) uses the same recipe; quart-online-1 still that of 2026-12-14; quart-online-5 this one (fifth session).
 model:
   variant: quart-online-10
   hidden: 256

@@ -9,7 +9,7 @@
 # frame at step s is labelled with the expert's command at s + 25 (BENCHMARKS.md,
 # "Latency-shifted labels"). The baseline is trained for the latency it runs under, as
 # quart-online-10 is for its own; the comparison is then of the action vocabularies alone.
-# The same recipe as configs/vla_quart-online-10.yaml; quart-online-1 and -5 still use the recipe of 2026-12-14.
+# The same recipe as configs/vla_quart-online-10.yaml; quart-online-1 still uses the recipe of 2026-12-14; quart-online-5 this one (fifth session).
 model:
   variant: quart
   hidden: 256
