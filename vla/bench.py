@@ -143,14 +143,15 @@ def validation_scores(planner: Planner, data_root: str, max_samples: int) -> dic
 
     tc = VLATrainCfg()
     _, val_eps = episode_split(data_root, tc.val_fraction, tc.seed)
-    shift = int(getattr(planner, "info", {}).get("target_shift_steps", 0))
+    shift = int(planner.info.get("target_shift_steps", 0))
+    scores = {}
+    for s in {shift, 0}:  # one pass for an unshifted planner
+        data = PlannerData(data_root, planner.vocab, planner.text, episodes=val_eps, target_shift=s)
+        scores[s] = evaluate(planner.model, data, planner.vocab, planner.device, max_samples=max_samples)
     out: dict = {"target_shift_steps": shift}
     for key, s in (("", shift), ("_unshifted", 0)):
-        if s != shift or not key:  # an unshifted planner's two scores are one
-            data = PlannerData(data_root, planner.vocab, planner.text, episodes=val_eps, target_shift=s)
-            m = evaluate(planner.model, data, planner.vocab, planner.device, max_samples=max_samples)
-        out[f"val_command_mae{key}"] = m["command_mae"]
-        out[f"val_first_command_mae{key}"] = m["first_command_mae"]
+        out[f"val_command_mae{key}"] = scores[s]["command_mae"]
+        out[f"val_first_command_mae{key}"] = scores[s]["first_command_mae"]
     return out
 
 

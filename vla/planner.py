@@ -68,6 +68,7 @@ class Planner:
         self.name = model.cfg.variant
         self.text = text_encoder or make_text_encoder(model.cfg.text_encoder, device)
         self.allowed = [vocab.allowed_range(p) for p in range(vocab.tokens_per_query)]
+        self.info: dict = {}  # the training run's record (step, val scores, target_shift_steps), set on load
 
     def reset(self, task=None) -> None:
         pass

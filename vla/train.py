@@ -18,6 +18,7 @@ import math
 import os
 import time
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -221,29 +222,10 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
     train_eps, val_eps = episode_split(tc.data, tc.val_fraction, tc.seed)
     extra = [(root, *episode_split(root, tc.val_fraction, tc.seed)) for root in tc.extra_data]
     only = tc.tasks or None
-    shift = tc.target_shift_steps
-    train_data = PlannerData(
-        tc.data,
-        vocab,
-        text,
-        episodes=train_eps,
-        tasks=only,
-        extra=tuple((r, t) for r, t, _ in extra),
-        target_shift=shift,
-    )
-    val_data = (
-        PlannerData(
-            tc.data,
-            vocab,
-            text,
-            episodes=val_eps,
-            tasks=only,
-            extra=tuple((r, v) for r, _, v in extra if v),
-            target_shift=shift,
-        )
-        if val_eps
-        else train_data
-    )
+    # the same roots, tasks and label shift for both; `extra` holds (root, train, val) episodes
+    load = partial(PlannerData, tc.data, vocab, text, tasks=only, target_shift=tc.target_shift_steps)
+    train_data = load(episodes=train_eps, extra=tuple((r, t) for r, t, _ in extra))
+    val_data = load(episodes=val_eps, extra=tuple((r, v) for r, _, v in extra if v)) if val_eps else train_data
     starts = train_data.start_indices(tc.start_seconds)
     model.to(device)
     params = sum(p.numel() for p in model.parameters())
@@ -315,7 +297,7 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
                     "train_samples": len(train_data),
                     "wall_minutes": (elapsed0 + time.time() - t0) / 60,
                     "world_size": world,
-                    "target_shift_steps": shift,
+                    "target_shift_steps": tc.target_shift_steps,
                 }
                 if metrics["command_mae"] < best:
                     best = metrics["command_mae"]
