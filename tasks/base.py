@@ -121,6 +121,13 @@ class Task:
         """Ground (x, y) of what the instruction names, from the layout (privileged; after `generate`)."""
         raise NotImplementedError
 
+    def variant(self) -> str | None:
+        """Which kind of scene this episode drew where a task has several (after `generate`), else None.
+
+        The evaluation splits success by it (e.g. go_avoid's static vs moving obstacles).
+        """
+        return None
+
     def reset(self, seed: int | None = None) -> dict[str, Any]:
         rng = self.generate(seed)
         if self.world is not None:

@@ -131,6 +131,7 @@ def _episode(job: dict[str, Any]) -> dict[str, Any]:
         "held_steps": res.held_steps,
         "wall_s": time.time() - t0,
         "instruction": res.instruction,
+        "variant": task.variant(),
         "mean_latency_s": mean_latency(res),
     }
 
@@ -151,6 +152,20 @@ def summarize(results: list[dict], planner: str, latency: str) -> dict[str, Any]
             success.setdefault(task, {})[split] = float(np.mean([r["success"] for r in rs]))
             episodes.setdefault(task, {})[split] = len(rs)
             failures.setdefault(task, {})[split] = dict(Counter(r["failure"] for r in rs if r["failure"]))
+    # success per scene kind where a task draws several (go_avoid: static / rolling ball / sliding bar)
+    by_variant: dict[str, dict[str, dict[str, float]]] = {}
+    for r in results:
+        if r.get("variant") is not None:
+            cell = by_variant.setdefault(r["task"], {}).setdefault(r["split"], {}).setdefault(r["variant"], [])
+            cell.append(r["success"])
+    success_by_variant = {
+        t: {sp: {v: float(np.mean(xs)) for v, xs in sorted(kinds.items())} for sp, kinds in per.items()}
+        for t, per in by_variant.items()
+    }
+    episodes_by_variant = {
+        t: {sp: {v: len(xs) for v, xs in sorted(kinds.items())} for sp, kinds in per.items()}
+        for t, per in by_variant.items()
+    }
     splits = sorted({r["split"] for r in results})
     average = {s: float(np.mean([success[t][s] for t in success if s in success[t]])) for s in splits}
     return {
@@ -161,6 +176,8 @@ def summarize(results: list[dict], planner: str, latency: str) -> dict[str, Any]
         "episodes": episodes,
         "total_episodes": len(results),
         "failures": failures,
+        "success_by_variant": success_by_variant,
+        "episodes_by_variant": episodes_by_variant,
         "command_rate_hz": float(np.mean([r["command_rate_hz"] for r in results])) if results else 0.0,
         "queries_per_episode": float(np.mean([r["queries"] for r in results])) if results else 0.0,
     }
@@ -174,9 +191,18 @@ def markdown_table(summary: dict[str, Any]) -> str:
         for t in summary["success"]
     )
     avg = "| **average** | " + " | ".join(f"{summary['average'][s]:.2f}" for s in splits) + " |\n"
+    kinds = "".join(
+        f"\n{task}, {split}, by scene: "
+        + ", ".join(
+            f"{v} {rate:.2f} ({summary['episodes_by_variant'][task][split][v]})" for v, rate in per_kind.items()
+        )
+        + "\n"
+        for task, per_split in summary.get("success_by_variant", {}).items()
+        for split, per_kind in per_split.items()
+    )
     return (
         f"planner `{summary['planner']}`, latency `{summary['latency']}`, effective command rate "
-        f"{summary['command_rate_hz']:.1f} Hz\n\n" + head + rows + avg
+        f"{summary['command_rate_hz']:.1f} Hz\n\n" + head + rows + avg + kinds
     )
 
 

@@ -100,6 +100,9 @@ class GoAvoid(Task):
     def referent_xy(self) -> np.ndarray:
         return np.array(self.layout["target"]["pos"], dtype=float)
 
+    def variant(self) -> str:
+        return self.layout["kind"]
+
     def _evaluate(self):
         if touching(self.world.data, self.robot_geoms, self.obstacle_geoms):
             return False, "collision"

@@ -185,3 +185,32 @@ def test_planner_checkpoint_file_is_a_planner(tmp_path):
     assert build_planner(str(tmp_path / "run" / "planner.pt")).name == "quart"
     assert planner_label(str(tmp_path / "run" / "planner.pt")) == "run-planner"
     assert planner_label("quart") == "quart"
+
+
+def test_summary_splits_success_by_scene_kind():
+    from tasks import make_task
+    from tasks.evaluate import markdown_table, summarize
+
+    # go_avoid names its obstacle kind; the other tasks have one kind of scene
+    task = make_task("go_avoid", "seen", 100001)
+    task.generate(100001)
+    assert task.variant() in ("static", "rolling_ball", "sliding_bar")
+    go_to = make_task("go_to", "seen", 100001)
+    go_to.generate(100001)
+    assert go_to.variant() is None
+
+    def run(variant, success):
+        return {
+            "task": "go_avoid",
+            "split": "seen",
+            "success": success,
+            "failure": None if success else "collision",
+            "command_rate_hz": 50.0,
+            "queries": 3,
+            "variant": variant,
+        }
+
+    summary = summarize([run("static", True), run("static", False), run("rolling_ball", False)], "p", "none")
+    assert summary["success_by_variant"] == {"go_avoid": {"seen": {"rolling_ball": 0.0, "static": 0.5}}}
+    assert summary["episodes_by_variant"]["go_avoid"]["seen"] == {"rolling_ball": 1, "static": 2}
+    assert "static 0.50 (2)" in markdown_table(summary)
