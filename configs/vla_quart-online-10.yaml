@@ -7,7 +7,12 @@
 # Since the fifth session (2026-12-15) its labels are latency-shifted: the frame at step s is
 # labelled with the expert's commands from s + 10 on, because under the fuyu-8b profile
 # (0.2 s per query) that is when its answer is executed (BENCHMARKS.md, "Latency-shifted labels").
-# quart (configs/vla_quart.yaml) uses the same recipe; quart-online-1 still that of 2026-12-14; quart-online-5 this one (fifth session).
+# Since the sixth session (2026-12-15) it does not see the measured base velocity and yaw rate
+# (proprio_velocity: false) and trains twice as long (8000 steps; the export is the best
+# validation step): with them the planner copied the motion it was in and walked past targets
+# and into obstacles it could see (BENCHMARKS.md, "Hiding the measured velocity").
+# quart (configs/vla_quart.yaml) uses the same recipe; quart-online-1 still that of 2026-12-14;
+# quart-online-5 that of the fifth session.
 model:
   variant: quart-online-10
   hidden: 256
@@ -15,6 +20,7 @@ model:
   heads: 4
   text_encoder: minilm
   proprio_command: false
+  proprio_velocity: false
   film: true
   image_summary: true
 train:
@@ -25,7 +31,7 @@ train:
   turn_weight: 1.0
   turn_pretrain_steps: 2500
   target_shift_steps: 10
-  steps: 4000
+  steps: 8000
   batch_size: 64
   eval_every: 500
   max_minutes: 45.0
