@@ -9,7 +9,10 @@
 # frame at step s is labelled with the expert's command at s + 25 (BENCHMARKS.md,
 # "Latency-shifted labels"). The baseline is trained for the latency it runs under, as
 # quart-online-10 is for its own; the comparison is then of the action vocabularies alone.
-# The same recipe as configs/vla_quart-online-10.yaml; quart-online-1 still uses the recipe of 2026-12-14; quart-online-5 this one (fifth session).
+# Since the sixth session (2026-12-15), as quart-online-10: the measured base velocity and yaw
+# rate hidden (proprio_velocity: false) and 8000 steps (BENCHMARKS.md, "Hiding the measured velocity").
+# The same recipe as configs/vla_quart-online-10.yaml; quart-online-1 still uses the recipe
+# of 2026-12-14; quart-online-5 that of the fifth session.
 model:
   variant: quart
   hidden: 256
@@ -17,6 +20,7 @@ model:
   heads: 4
   text_encoder: minilm
   proprio_command: false
+  proprio_velocity: false
   film: true
   image_summary: true
 train:
@@ -27,7 +31,7 @@ train:
   turn_weight: 1.0
   turn_pretrain_steps: 2500
   target_shift_steps: 25
-  steps: 4000
+  steps: 8000
   batch_size: 64
   eval_every: 500
   max_minutes: 45.0

@@ -5,7 +5,7 @@
 #   WALKER=1 bash scripts/reproduce.sh   # also retrains the walker first (~80 min)
 #
 # Times are estimates for the 2-core CPU machine of BENCHMARKS.md, from its per-step and
-# per-episode figures: about 6 h in all without the walker (evaluation is half of it:
+# per-episode figures: about 7 h in all without the walker (evaluation is half of it:
 # learned planners take 3-7 s per episode under fuyu-8b, and 12-30 s without latency,
 # where they are re-queried at every 50 Hz step). Every training step checkpoints and resumes: rerun a step with `--resume`
 # after an interruption. Trained artefacts are exported over the shipped ones in
@@ -31,8 +31,9 @@ for n in 1 5 10; do
 done
 python -m acd.bench --json
 
-# planners on one backbone (~20-25 min each at 2 threads, 3000 steps; quart-online-10:
-# 2500 steps of first-turn pre-training + 4000 steps on both datasets, ~25 min)
+# planners on one backbone (~20-25 min each at 2 threads; quart-online-5: 2500 steps of
+# first-turn pre-training + 4000 steps on both datasets, ~20 min; quart and quart-online-10:
+# + 8000 steps within the 45-min budget, ~48 min each)
 for v in quart quart-online-1 quart-online-5 quart-online-10; do
   python -m vla.train --config "configs/vla_${v}.yaml"
 done
