@@ -153,19 +153,12 @@ def summarize(results: list[dict], planner: str, latency: str) -> dict[str, Any]
             episodes.setdefault(task, {})[split] = len(rs)
             failures.setdefault(task, {})[split] = dict(Counter(r["failure"] for r in rs if r["failure"]))
     # success per scene kind where a task draws several (go_avoid: static / rolling ball / sliding bar)
-    by_variant: dict[str, dict[str, dict[str, float]]] = {}
-    for r in results:
-        if r.get("variant") is not None:
-            cell = by_variant.setdefault(r["task"], {}).setdefault(r["split"], {}).setdefault(r["variant"], [])
-            cell.append(r["success"])
-    success_by_variant = {
-        t: {sp: {v: float(np.mean(xs)) for v, xs in sorted(kinds.items())} for sp, kinds in per.items()}
-        for t, per in by_variant.items()
-    }
-    episodes_by_variant = {
-        t: {sp: {v: len(xs) for v, xs in sorted(kinds.items())} for sp, kinds in per.items()}
-        for t, per in by_variant.items()
-    }
+    success_by_variant: dict[str, dict[str, dict[str, float]]] = {}
+    episodes_by_variant: dict[str, dict[str, dict[str, int]]] = {}
+    for task, split, kind in sorted({(r["task"], r["split"], r["variant"]) for r in results if r.get("variant")}):
+        rs = [r["success"] for r in results if (r["task"], r["split"], r.get("variant")) == (task, split, kind)]
+        success_by_variant.setdefault(task, {}).setdefault(split, {})[kind] = float(np.mean(rs))
+        episodes_by_variant.setdefault(task, {}).setdefault(split, {})[kind] = len(rs)
     splits = sorted({r["split"] for r in results})
     average = {s: float(np.mean([success[t][s] for t in success if s in success[t]])) for s in splits}
     return {

@@ -194,7 +194,7 @@ def test_summary_splits_success_by_scene_kind():
     # go_avoid names its obstacle kind; the other tasks have one kind of scene
     task = make_task("go_avoid", "seen", 100001)
     task.generate(100001)
-    assert task.variant() in ("static", "rolling_ball", "sliding_bar")
+    assert task.variant() == "rolling_ball"  # seed 100001 draws a rolling ball
     go_to = make_task("go_to", "seen", 100001)
     go_to.generate(100001)
     assert go_to.variant() is None
