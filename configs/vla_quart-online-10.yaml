@@ -11,6 +11,9 @@
 # (proprio_velocity: false) and trains twice as long (8000 steps; the export is the best
 # validation step): with them the planner copied the motion it was in and walked past targets
 # and into obstacles it could see (BENCHMARKS.md, "Hiding the measured velocity").
+# Since the seventh session (2026-12-15): 15% of the main loop's frames carry another task's
+# instruction (train.instruction_swap; labels unchanged), so the scene decides the task where
+# it can (BENCHMARKS.md, "Swapped instructions"), and go_avoid's rolling ball waits in view.
 # quart (configs/vla_quart.yaml) uses the same recipe; quart-online-1 still that of 2026-12-14;
 # quart-online-5 that of the fifth session.
 model:
@@ -30,6 +33,7 @@ train:
   start_seconds: 1.0
   turn_weight: 1.0
   turn_pretrain_steps: 2500
+  instruction_swap: 0.15
   target_shift_steps: 10
   steps: 8000
   batch_size: 64

@@ -11,6 +11,9 @@
 # quart-online-10 is for its own; the comparison is then of the action vocabularies alone.
 # Since the sixth session (2026-12-15), as quart-online-10: the measured base velocity and yaw
 # rate hidden (proprio_velocity: false) and 8000 steps (BENCHMARKS.md, "Hiding the measured velocity").
+# Since the seventh session (2026-12-15): 15% of the main loop's frames carry another task's
+# instruction (train.instruction_swap; labels unchanged), so the scene decides the task where
+# it can (BENCHMARKS.md, "Swapped instructions"), and go_avoid's rolling ball waits in view.
 # The same recipe as configs/vla_quart-online-10.yaml; quart-online-1 still uses the recipe
 # of 2026-12-14; quart-online-5 that of the fifth session.
 model:
@@ -30,6 +33,7 @@ train:
   start_seconds: 1.0
   turn_weight: 1.0
   turn_pretrain_steps: 2500
+  instruction_swap: 0.15
   target_shift_steps: 25
   steps: 8000
   batch_size: 64

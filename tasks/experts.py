@@ -196,7 +196,8 @@ class UnloadExpert(Expert):
 class GoAvoidExpert(Expert):
     """Static obstacle: detour. Moving obstacle: wait at a stand-off until the crossing is clear."""
 
-    standoff = 1.0
+    standoff = 1.0  # m before the crossing line (sliding bar)
+    ball_standoff = 1.4  # the ball's: from here the head camera sees it the whole time it is a threat
     safety = 0.25  # extra lateral clearance to the obstacle's extent when crossing
 
     def plan(self, task, priv):
@@ -209,7 +210,8 @@ class GoAvoidExpert(Expert):
         cross_x = task.layout["cross_x"]
         line_y = goal[1] * cross_x / goal[0]
         vx, vy, wz = drive_to(xy, yaw, goal, stop_dist=0.6)
-        if xy[0] < cross_x - self.standoff + 0.05 or xy[0] > cross_x + 0.5:
+        standoff = self.ball_standoff if priv["kind"] == "rolling_ball" else self.standoff
+        if xy[0] < cross_x - standoff + 0.05 or xy[0] > cross_x + 0.5:
             return vx, vy, wz, {}  # far from the crossing, or past it: just go
         if not self.crossing_clear(task, priv, xy, cross_x, line_y):
             return 0.0, 0.0, wz, {}  # hold at the stand-off line

@@ -1,8 +1,16 @@
 """go_avoid: reach the target while avoiding an obstacle, static or moving into the path.
 
-Obstacles: a static block near the straight line to the target, a ball rolling across
-the path (timed to meet the robot), or a bar sliding back and forth across it (mocap).
-Touching the obstacle fails; reaction time decides the moving cases.
+Obstacles: a static block near the straight line to the target, a ball that starts
+rolling across the path when the robot comes near, or a bar sliding back and forth across
+it (mocap). Touching the obstacle fails; reaction time decides the moving cases.
+
+The ball waits at rest beside the path, always on the robot's left, in view of its camera,
+and rolls (0.25-0.35 m/s) once the robot comes within `trigger_dist` of its lane, timed
+to meet a robot that walks on: it has to stop short of the lane and let the ball pass. Why this
+form (since 2026-12-15, seventh session; BENCHMARKS.md, "The rolling ball in view"): the
+earlier ball rolled in from 2.6-6 m to either side, out of the camera's 75-degree view,
+so the expert waited for a ball no planner could see, and from one frame a ball on the
+right could be coming or going.
 """
 
 from __future__ import annotations
@@ -16,6 +24,13 @@ from tasks.vocab import colors_for, shapes_for
 
 OBSTACLE_KINDS = ("static", "rolling_ball", "sliding_bar")
 BALL_RADIUS = 0.15
+BALL_OFFSET = (0.65, 0.8)  # m left of the path at rest: just clear of the robot's lane, in view
+BALL_SPEED = (0.25, 0.35)  # m/s once released, rolling to the right
+# released when the robot's base comes within this distance of the ball's lane: about where a
+# robot that walks on at 0.7 m/s meets the ball mid-path (+-0.15 m), at least 1.5 m (the
+# expert's stand-off for the ball is 1.4 m; from there its camera sees +-0.85 m of the lane)
+BALL_MEET_SPEED = 0.7
+BALL_TRIGGER_MIN = 1.5
 BAR_HALF = (0.1, 0.5, 0.15)
 
 
@@ -34,11 +49,12 @@ class GoAvoid(Task):
         if kind == "static":
             lay["obstacle_pos"] = (cross_x, line_y + float(rng.uniform(-0.15, 0.15)))
         elif kind == "rolling_ball":
-            speed = float(rng.uniform(0.8, 1.2))
-            side = float(rng.choice([-1.0, 1.0]))
-            t_cross = cross_x / 0.6 + float(rng.uniform(-0.8, 0.8))  # when a 0.6 m/s walker gets there
-            lay["obstacle_pos"] = (cross_x, line_y + side * speed * t_cross)
-            lay["ball_vel"] = (0.0, -side * speed)
+            speed = float(rng.uniform(*BALL_SPEED))
+            offset = float(rng.uniform(*BALL_OFFSET))
+            lay["obstacle_pos"] = (cross_x, line_y + offset)
+            lay["ball_vel"] = (0.0, -speed)
+            meet = BALL_MEET_SPEED * offset / speed + float(rng.uniform(-0.15, 0.15))
+            lay["trigger_dist"] = max(BALL_TRIGGER_MIN, meet)
         else:
             lay["bar_amplitude"] = 2.0
             lay["bar_period"] = float(rng.uniform(5.0, 7.0))
@@ -87,8 +103,14 @@ class GoAvoid(Task):
 
     def _before_step(self):
         d = self.world.data
-        if self.layout["kind"] == "rolling_ball" and self.steps == 0:
-            d.qvel[self._ball_dof : self._ball_dof + 6] = self._ball_init_vel  # rolling without slipping
+        if self.layout["kind"] == "rolling_ball":
+            if self.steps == 0:
+                self._ball_released = False
+            if not self._ball_released:
+                xy, _ = self.robot_xy_yaw()
+                if xy[0] >= self.layout["cross_x"] - self.layout["trigger_dist"]:
+                    d.qvel[self._ball_dof : self._ball_dof + 6] = self._ball_init_vel  # rolling without slipping
+                    self._ball_released = True
         if self.layout["kind"] == "sliding_bar":
             d.mocap_pos[self._mocap_id] = self._bar_pos(self.world.time)
 

@@ -137,6 +137,41 @@ def test_falling_fails(walker):
     assert info.failure == "fell"
 
 
+def test_rolling_ball_waits_in_view_until_the_robot_comes_near(walker):
+    task = make_task("go_avoid", "seen", seed=100001, walker=walker, render=False)
+    task.reset()
+    assert task.variant() == "rolling_ball"
+    lay = task.layout
+    for _ in range(5):
+        task.step(cmds.make_command("trot"))
+    pos, vel = task.obstacle_state()
+    assert np.abs(vel).max() < 1e-3  # at rest while the robot is far
+    xy, _ = task.robot_xy_yaw()
+    left = pos[1] - lay["target"]["pos"][1] * pos[0] / lay["target"]["pos"][0]
+    assert 0.6 < left < 0.85  # beside the path, on the left
+    assert np.degrees(np.arctan2(pos[1] - xy[1], pos[0] - xy[0])) < 75.0 / 2  # in the head camera's view
+    teleport(task, lay["cross_x"] - lay["trigger_dist"] + 0.05, xy[1])
+    for _ in range(3):
+        task.step(cmds.make_command("trot"))
+    _, vel = task.obstacle_state()
+    assert vel[1] < -0.2  # released: rolling across the path, to the right
+
+
+@needs_walker
+def test_rolling_ball_hits_a_robot_that_walks_on(walker, monkeypatch):
+    from tasks import experts
+
+    class WalkOn(experts.GoAvoidExpert):
+        def crossing_clear(self, *args) -> bool:
+            return True
+
+    seed = 100001
+    expert = run_episode(make_task("go_avoid", "seen", seed=seed, walker=walker, render=False), ExpertPlanner(), seed)
+    monkeypatch.setitem(experts.EXPERTS, "go_avoid", WalkOn)
+    blind = run_episode(make_task("go_avoid", "seen", seed=seed, walker=walker, render=False), ExpertPlanner(), seed)
+    assert expert.success and blind.failure == "collision"
+
+
 @needs_walker
 @pytest.mark.parametrize("name", sorted(TASKS))
 def test_expert_solves_each_task(name, walker):

@@ -368,6 +368,8 @@ def test_turn_loss_counts_only_turning_frames():
     assert turn_loss(right_answer, chunks, 0.3).item() < 1e-6
     assert turn_loss(-right_answer, chunks, 0.3).item() > 10
     assert turn_loss(torch.tensor([20.0, -20.0, -20.0]), chunks, 0.3).item() < 1e-6  # frame 2 does not count
+    keep = torch.tensor([True, False, True])  # frame 1's instruction was swapped: it names nothing to turn to
+    assert turn_loss(torch.tensor([20.0, 20.0, 20.0]), chunks, 0.3, keep).item() < 1e-6
     with pytest.raises(ConfigError, match="image_summary"):
         load_config(VLARunConfig, "configs/vla_quick.yaml", ["train.turn_weight=1.0"])
     load_config(VLARunConfig, "configs/vla_quick.yaml", ["train.turn_weight=1.0", "model.image_summary=true"])
@@ -458,3 +460,29 @@ def test_bench_scores_a_shifted_planner_against_its_own_labels(tmp_path):
     assert shifted["target_shift_steps"] == 10
     assert shifted["val_command_mae_unshifted"] == plain["val_command_mae"]
     assert abs(shifted["val_command_mae"] - plain["val_command_mae"]) > 1e-4
+
+
+def test_instruction_swap_draws_another_tasks_text_only_when_augmenting(tmp_path):
+    from locomotion.config import ConfigError
+    from vla.data import PlannerData
+    from vla.train import VLARunConfig
+
+    for seed in range(3):
+        fake_episode(tmp_path / "ds", "go_to", seed)
+        fake_episode(tmp_path / "ds", "crawl", 10 + seed)
+    data = PlannerData(str(tmp_path / "ds"), BinVocab(), HashingEncoder())
+    idx = np.arange(len(data))
+    true_task = data.text_task[data.text_index[torch.as_tensor(idx)]]
+    b = data.batch(idx, torch.device("cpu"), augment=True, gen=torch.Generator().manual_seed(0), swap_share=0.5)
+    swapped = b["swapped"]
+    assert 0.3 < swapped.float().mean() < 0.7
+    # a swapped frame carries a text of the other task; the others (and the labels) are untouched
+    text_task = torch.tensor([int(data.text_task[(data.text_table == t).all(1)][0]) for t in b["text"]])
+    assert (text_task[swapped] != true_task[swapped]).all() and (text_task[~swapped] == true_task[~swapped]).all()
+    assert torch.equal(b["targets"], data.targets)
+    again = data.batch(idx, torch.device("cpu"), augment=True, gen=torch.Generator().manual_seed(0), swap_share=0.5)
+    assert torch.equal(again["text"], b["text"])  # seeded
+    plain = data.batch(idx, torch.device("cpu"), augment=False, swap_share=0.5)
+    assert not plain["swapped"].any()  # validation batches never swap
+    with pytest.raises(ConfigError, match="instruction_swap"):
+        load_config(VLARunConfig, "configs/vla_quick.yaml", ["train.instruction_swap=1.0"])

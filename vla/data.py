@@ -58,6 +58,11 @@ class PlannerData:
         lookup = {t: i for i, t in enumerate(unique)}
         self.text_table = table
         self.text_index = torch.tensor([lookup[texts[int(e)]] for e in self.ds.index[:, 0]])
+        # per unique instruction, its task (instruction swapping draws another task's text)
+        task_of_text = {ep.meta["instruction"]: ep.meta["task"] for ep in self.ds.episodes}
+        task_names = sorted(set(task_of_text.values()))
+        self.text_task = torch.tensor([task_names.index(task_of_text[t]) for t in unique])
+        self._other_task_texts = [torch.nonzero(self.text_task != k)[:, 0] for k in range(len(task_names))]
         self.proprio = torch.tensor(np.stack([self.ds.episodes[int(e)].proprio[int(s)] for e, _, s in self.ds.index]))
 
     def __len__(self) -> int:
@@ -73,16 +78,46 @@ class PlannerData:
             np.stack([self.ds.episodes[int(self.ds.index[i, 0])].images[int(self.ds.index[i, 1])] for i in idx])
         )
 
+    def swap_instructions(self, text_index: torch.Tensor, share: float, gen: torch.Generator | None = None):
+        """Replace a `share` of the instructions with one of another task's (labels unchanged).
+
+        Why: the frozen sentence encoder places some paraphrases nearer another task's
+        templates than their own ("duck under the barrier" lies nearest "go across the gate").
+        A planner that only ever saw each scene with its own task's text takes the task from
+        the text alone; trained on some frames whose text names another task, it learns to
+        take the task from the scene where the scene decides it (a bar to crawl under, a
+        gate, a tray). Swaps stay across tasks: within a task the text still picks the object.
+        """
+        if share <= 0:
+            return text_index
+        out = text_index.clone()
+        swap = torch.rand(len(out), generator=gen) < share
+        task = self.text_task[text_index]
+        for k, others in enumerate(self._other_task_texts):
+            rows = torch.nonzero(swap & (task == k))[:, 0]
+            if len(rows) and len(others):
+                out[rows] = others[torch.randint(len(others), (len(rows),), generator=gen)]
+        return out
+
     def batch(
-        self, idx: np.ndarray, device: torch.device, augment: bool = False, gen: torch.Generator | None = None
+        self,
+        idx: np.ndarray,
+        device: torch.device,
+        augment: bool = False,
+        gen: torch.Generator | None = None,
+        swap_share: float = 0.0,
     ) -> dict[str, torch.Tensor]:
+        """A training batch; with `augment`, jittered images and (`swap_share`) swapped instructions."""
         images = self.images(idx)
+        i = torch.as_tensor(idx)
+        text_index = self.text_index[i]
         if augment:
             images = augment_images(images, gen)
-        i = torch.as_tensor(idx)
+            text_index = self.swap_instructions(text_index, swap_share, gen)
         return {
             "images": images.to(device),
-            "text": self.text_table[self.text_index[i]].to(device),
+            "text": self.text_table[text_index].to(device),
+            "swapped": text_index != self.text_index[i],
             "proprio": self.proprio[i].to(device),
             "targets": self.targets[i].to(device),
             "chunks": self.chunks[i],

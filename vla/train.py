@@ -72,6 +72,11 @@ class VLATrainCfg(RunCfg):
     # image was taken; trained on unshifted chunks the planner then acts on a world that
     # has moved on (it over-turns). 10 = the fuyu-8b profile's 0.2 s for quart-online-10.
     target_shift_steps: int = 0
+    # Share of the main loop's training frames whose instruction is replaced by one of
+    # another task (labels unchanged; `PlannerData.swap_instructions`): the planner learns
+    # to take the task from the scene where the scene decides it, so that a paraphrase the
+    # sentence encoder places near another task's templates does not override it. 0 = off.
+    instruction_swap: float = 0.0
 
     def __post_init__(self) -> None:
         from tasks import TASKS
@@ -85,6 +90,8 @@ class VLATrainCfg(RunCfg):
             )
         if self.target_shift_steps < 0:
             raise ValueError(f"train.target_shift_steps must be >= 0, got {self.target_shift_steps}")
+        if not 0.0 <= self.instruction_swap < 1.0:
+            raise ValueError(f"train.instruction_swap must be in [0, 1), got {self.instruction_swap}")
         if self.start_seconds <= 0:
             raise ValueError(f"train.start_seconds must be > 0, got {self.start_seconds}")
         unknown = [t for t in self.tasks if t not in TASKS]
@@ -165,10 +172,15 @@ def sample_batch(rng: np.random.Generator, n: int, size: int, starts: np.ndarray
     return np.concatenate([rng.choice(starts, k), rng.integers(0, n, size - k)])
 
 
-def turn_loss(logits: torch.Tensor, chunks: torch.Tensor, min_rate: float) -> torch.Tensor:
-    """BCE of left-turn logits against the sign of each chunk's mean yaw rate, on turning frames only."""
+def turn_loss(
+    logits: torch.Tensor, chunks: torch.Tensor, min_rate: float, keep: torch.Tensor | None = None
+) -> torch.Tensor:
+    """BCE of left-turn logits against the sign of each chunk's mean yaw rate, on turning frames
+    only (and only where `keep`: a swapped instruction names no object to turn to)."""
     wz = mean_yaw_rate(chunks)
     mask = (wz.abs() > min_rate).float()
+    if keep is not None:
+        mask = mask * keep.float()
     bce = torch.nn.functional.binary_cross_entropy_with_logits(logits, (wz > 0).float(), reduction="none")
     return (bce * mask).sum() / mask.sum().clamp(min=1.0)
 
@@ -261,14 +273,15 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
         for g in opt.param_groups:
             g["lr"] = lr_at(step, tc)
         idx = sample_batch(rng, len(train_data), tc.batch_size, starts, tc.start_share)
-        b = train_data.batch(idx, device, augment=tc.augment, gen=gen)
+        b = train_data.batch(idx, device, augment=tc.augment, gen=gen, swap_share=tc.instruction_swap)
         if tc.turn_weight > 0:
             logits, turn = net(b["images"], b["text"], b["proprio"], b["targets"], turn=True)
         else:
             logits = net(b["images"], b["text"], b["proprio"], b["targets"])
         loss = torch.nn.functional.cross_entropy(logits.flatten(0, 1), b["targets"].flatten())
         if tc.turn_weight > 0:
-            loss_turn = turn_loss(turn, b["chunks"].to(device), tc.turn_min_rate)
+            keep = ~b["swapped"].to(device)
+            loss_turn = turn_loss(turn, b["chunks"].to(device), tc.turn_min_rate, keep)
             loss = loss + tc.turn_weight * loss_turn
         opt.zero_grad(set_to_none=True)
         loss.backward()
