@@ -13,7 +13,8 @@
 # and into obstacles it could see (BENCHMARKS.md, "Hiding the measured velocity").
 # Since the seventh session (2026-12-15): 15% of the main loop's frames carry another task's
 # instruction (train.instruction_swap; labels unchanged), so the scene decides the task where
-# it can (BENCHMARKS.md, "Swapped instructions"), and go_avoid's rolling ball waits in view.
+# it can (BENCHMARKS.md, "The rolling ball in view,
+# swapped instructions"), and go_avoid's rolling ball waits in view.
 # quart (configs/vla_quart.yaml) uses the same recipe; quart-online-1 still that of 2026-12-14;
 # quart-online-5 that of the fifth session.
 model:

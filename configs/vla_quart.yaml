@@ -13,7 +13,8 @@
 # rate hidden (proprio_velocity: false) and 8000 steps (BENCHMARKS.md, "Hiding the measured velocity").
 # Since the seventh session (2026-12-15): 15% of the main loop's frames carry another task's
 # instruction (train.instruction_swap; labels unchanged), so the scene decides the task where
-# it can (BENCHMARKS.md, "Swapped instructions"), and go_avoid's rolling ball waits in view.
+# it can (BENCHMARKS.md, "The rolling ball in view,
+# swapped instructions"), and go_avoid's rolling ball waits in view.
 # The same recipe as configs/vla_quart-online-10.yaml; quart-online-1 still uses the recipe
 # of 2026-12-14; quart-online-5 that of the fifth session.
 model:

@@ -7,7 +7,7 @@ it (mocap). Touching the obstacle fails; reaction time decides the moving cases.
 The ball waits at rest beside the path, always on the robot's left, in view of its camera,
 and rolls (0.25-0.35 m/s) once the robot comes within `trigger_dist` of its lane, timed
 to meet a robot that walks on: it has to stop short of the lane and let the ball pass. Why this
-form (since 2026-12-15, seventh session; BENCHMARKS.md, "The rolling ball in view"): the
+form (since 2026-12-15, seventh session; BENCHMARKS.md, "The rolling ball in view, swapped instructions"): the
 earlier ball rolled in from 2.6-6 m to either side, out of the camera's 75-degree view,
 so the expert waited for a ball no planner could see, and from one frame a ball on the
 right could be coming or going.
