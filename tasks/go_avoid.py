@@ -6,11 +6,11 @@ it (mocap). Touching the obstacle fails; reaction time decides the moving cases.
 
 The ball waits at rest beside the path, always on the robot's left, in view of its camera,
 and rolls (0.25-0.35 m/s) once the robot comes within `trigger_dist` of its lane, timed
-to meet a robot that walks on: it has to stop short of the lane and let the ball pass. Why this
-form (since 2026-12-15, seventh session; BENCHMARKS.md, "The rolling ball in view, swapped instructions"): the
-earlier ball rolled in from 2.6-6 m to either side, out of the camera's 75-degree view,
-so the expert waited for a ball no planner could see, and from one frame a ball on the
-right could be coming or going.
+to meet a robot that walks on: it has to stop short of the lane and let the ball pass.
+Why this form (since 2026-12-15, seventh session; BENCHMARKS.md, "The rolling ball in
+view, swapped instructions"): the earlier ball rolled in from 2.6-6 m to either side, out
+of the camera's 75-degree view, so the expert waited for a ball no planner could see, and
+from one frame a ball on the right could be coming or going.
 """
 
 from __future__ import annotations
@@ -99,18 +99,16 @@ class GoAvoid(Task):
             self._ball_dof = adr
             self._ball_init_vel = np.array([0.0, vy, 0.0, -vy / BALL_RADIUS, 0.0, 0.0])
         self._mocap_id = m.body_mocapid[self.obstacle_body]
+        self._ball_released = False  # every reset builds a fresh world: the ball rests again
         del d
 
     def _before_step(self):
         d = self.world.data
-        if self.layout["kind"] == "rolling_ball":
-            if self.steps == 0:
-                self._ball_released = False
-            if not self._ball_released:
-                xy, _ = self.robot_xy_yaw()
-                if xy[0] >= self.layout["cross_x"] - self.layout["trigger_dist"]:
-                    d.qvel[self._ball_dof : self._ball_dof + 6] = self._ball_init_vel  # rolling without slipping
-                    self._ball_released = True
+        if self.layout["kind"] == "rolling_ball" and not self._ball_released:
+            xy, _ = self.robot_xy_yaw()
+            if xy[0] >= self.layout["cross_x"] - self.layout["trigger_dist"]:
+                d.qvel[self._ball_dof : self._ball_dof + 6] = self._ball_init_vel  # rolling without slipping
+                self._ball_released = True
         if self.layout["kind"] == "sliding_bar":
             d.mocap_pos[self._mocap_id] = self._bar_pos(self.world.time)
 
