@@ -15,6 +15,10 @@
 # instruction (train.instruction_swap; labels unchanged), so the scene decides the task where
 # it can (BENCHMARKS.md, "The rolling ball in view,
 # swapped instructions"), and go_avoid's rolling ball waits in view.
+# Since the eighth session (2026-12-15) only crawl's and go_avoid's frames are swapped (30% of
+# them): there the scene alone decides; in the other tasks the text picks one of look-alike
+# boards, gates, trays or objects, and a swap was label noise (BENCHMARKS.md, "Swapping only
+# where the scene decides").
 # quart (configs/vla_quart.yaml) uses the same recipe; quart-online-1 still that of 2026-12-14;
 # quart-online-5 that of the fifth session.
 model:
@@ -34,7 +38,8 @@ train:
   start_seconds: 1.0
   turn_weight: 1.0
   turn_pretrain_steps: 2500
-  instruction_swap: 0.15
+  instruction_swap: 0.3
+  instruction_swap_tasks: [crawl, go_avoid]
   target_shift_steps: 10
   steps: 8000
   batch_size: 64

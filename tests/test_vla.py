@@ -484,5 +484,13 @@ def test_instruction_swap_draws_another_tasks_text_only_when_augmenting(tmp_path
     assert torch.equal(again["text"], b["text"])  # seeded
     plain = data.batch(idx, torch.device("cpu"), augment=False, swap_share=0.5)
     assert not plain["swapped"].any()  # validation batches never swap
+    # restricted to crawl: go_to frames keep their own text, crawl frames are still swapped
+    only = data.batch(
+        idx, torch.device("cpu"), augment=True, gen=torch.Generator().manual_seed(0), swap_share=0.5, swap_tasks=["crawl"]
+    )
+    crawl = true_task == data.task_names.index("crawl")
+    assert not only["swapped"][~crawl].any() and 0.3 < only["swapped"][crawl].float().mean() < 0.7
     with pytest.raises(ConfigError, match="instruction_swap"):
         load_config(VLARunConfig, "configs/vla_quick.yaml", ["train.instruction_swap=1.0"])
+    with pytest.raises(ConfigError, match="instruction_swap_tasks"):
+        load_config(VLARunConfig, "configs/vla_quick.yaml", ["train.instruction_swap_tasks=[crawl,jump]"])

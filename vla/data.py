@@ -61,6 +61,7 @@ class PlannerData:
         # per unique instruction, its task (instruction swapping draws another task's text)
         task_of_text = {ep.meta["instruction"]: ep.meta["task"] for ep in self.ds.episodes}
         task_names = sorted(set(task_of_text.values()))
+        self.task_names = task_names
         self.text_task = torch.tensor([task_names.index(task_of_text[t]) for t in unique])
         self._other_task_texts = [torch.nonzero(self.text_task != k)[:, 0] for k in range(len(task_names))]
         self.proprio = torch.tensor(np.stack([self.ds.episodes[int(e)].proprio[int(s)] for e, _, s in self.ds.index]))
@@ -78,7 +79,13 @@ class PlannerData:
             np.stack([self.ds.episodes[int(self.ds.index[i, 0])].images[int(self.ds.index[i, 1])] for i in idx])
         )
 
-    def swap_instructions(self, text_index: torch.Tensor, share: float, gen: torch.Generator | None = None):
+    def swap_instructions(
+        self,
+        text_index: torch.Tensor,
+        share: float,
+        gen: torch.Generator | None = None,
+        tasks: list[str] | None = None,
+    ):
         """Replace a `share` of the instructions with one of another task's (labels unchanged).
 
         Why: the frozen sentence encoder places some paraphrases nearer another task's
@@ -87,6 +94,11 @@ class PlannerData:
         the text alone; trained on some frames whose text names another task, it learns to
         take the task from the scene where the scene decides it (a bar to crawl under, a
         gate, a tray). Swaps stay across tasks: within a task the text still picks the object.
+
+        `tasks` (None = all): only frames of these tasks are swapped. Where the text alone
+        names the target among look-alikes (which letter, which gate, which tray), a swapped
+        frame's label follows an object its text no longer names: label noise, which cost
+        distinguish 0.72 -> 0.62 seen when every task was swapped (BENCHMARKS.md).
         """
         if share <= 0:
             return text_index
@@ -94,6 +106,8 @@ class PlannerData:
         swap = torch.rand(len(out), generator=gen) < share
         task = self.text_task[text_index]
         for k, others in enumerate(self._other_task_texts):
+            if tasks is not None and self.task_names[k] not in tasks:
+                continue
             rows = torch.nonzero(swap & (task == k))[:, 0]
             if len(rows) and len(others):
                 out[rows] = others[torch.randint(len(others), (len(rows),), generator=gen)]
@@ -106,14 +120,16 @@ class PlannerData:
         augment: bool = False,
         gen: torch.Generator | None = None,
         swap_share: float = 0.0,
+        swap_tasks: list[str] | None = None,
     ) -> dict[str, torch.Tensor]:
-        """A training batch; with `augment`, jittered images and (`swap_share`) swapped instructions."""
+        """A training batch; with `augment`, jittered images and (`swap_share`) swapped
+        instructions (on the frames of `swap_tasks`, None = every task)."""
         images = self.images(idx)
         i = torch.as_tensor(idx)
         text_index = self.text_index[i]
         if augment:
             images = augment_images(images, gen)
-            text_index = self.swap_instructions(text_index, swap_share, gen)
+            text_index = self.swap_instructions(text_index, swap_share, gen, swap_tasks)
         return {
             "images": images.to(device),
             "text": self.text_table[text_index].to(device),

@@ -77,6 +77,9 @@ class VLATrainCfg(RunCfg):
     # to take the task from the scene where the scene decides it, so that a paraphrase the
     # sentence encoder places near another task's templates does not override it. 0 = off.
     instruction_swap: float = 0.0
+    # the tasks whose frames may be swapped (None = all): those where the scene alone decides
+    # what to do; where the text picks one of look-alike objects a swap is label noise
+    instruction_swap_tasks: list[str] | None = None
 
     def __post_init__(self) -> None:
         from tasks import TASKS
@@ -94,9 +97,9 @@ class VLATrainCfg(RunCfg):
             raise ValueError(f"train.instruction_swap must be in [0, 1), got {self.instruction_swap}")
         if self.start_seconds <= 0:
             raise ValueError(f"train.start_seconds must be > 0, got {self.start_seconds}")
-        unknown = [t for t in self.tasks if t not in TASKS]
+        unknown = [t for t in [*self.tasks, *(self.instruction_swap_tasks or [])] if t not in TASKS]
         if unknown:
-            raise ValueError(f"unknown task(s) {unknown} in train.tasks; choose from {sorted(TASKS)}")
+            raise ValueError(f"unknown task(s) {unknown} in train.tasks / train.instruction_swap_tasks; choose from {sorted(TASKS)}")
 
 
 @dataclass
@@ -273,7 +276,9 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
         for g in opt.param_groups:
             g["lr"] = lr_at(step, tc)
         idx = sample_batch(rng, len(train_data), tc.batch_size, starts, tc.start_share)
-        b = train_data.batch(idx, device, augment=tc.augment, gen=gen, swap_share=tc.instruction_swap)
+        b = train_data.batch(
+            idx, device, augment=tc.augment, gen=gen, swap_share=tc.instruction_swap, swap_tasks=tc.instruction_swap_tasks
+        )
         if tc.turn_weight > 0:
             logits, turn = net(b["images"], b["text"], b["proprio"], b["targets"], turn=True)
         else:
