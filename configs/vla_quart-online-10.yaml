@@ -15,7 +15,9 @@
 # instruction (train.instruction_swap; labels unchanged), so the scene decides the task where
 # it can (BENCHMARKS.md, "The rolling ball in view,
 # swapped instructions"), and go_avoid's rolling ball waits in view.
-# Since the eighth session (2026-12-15) only crawl's and go_avoid's frames are swapped (30% of
+# Since the eighth session (2026-12-15) the backbone reads only the image-summary token, not
+# the 4x4 grid (backbone_grid: false; the prefill was most of a query's time; BENCHMARKS.md,
+# "A shorter prefix"), and only crawl's and go_avoid's frames are swapped (30% of
 # them): there the scene alone decides; in the other tasks the text picks one of look-alike
 # boards, gates, trays or objects, and a swap was label noise (BENCHMARKS.md, "Swapping only
 # where the scene decides").
@@ -31,6 +33,7 @@ model:
   proprio_velocity: false
   film: true
   image_summary: true
+  backbone_grid: false
 train:
   data: data/quard
   extra_data: [data/quard_dart]

@@ -356,6 +356,28 @@ def test_image_summary_token_and_turn_head():
         VLAModel(VLAConfig(**TINY), 10, 2).turn_logits(prefix)
 
 
+def test_summary_only_prefix_feeds_the_backbone_four_tokens():
+    """backbone_grid: false drops the image grid from the prefix; the summary still sees it."""
+    torch.manual_seed(0)
+    vocab = tiny_acd_vocab(10, 2)
+    cfg = VLAConfig(variant="quart-online-10", image_summary=True, film=True, backbone_grid=False, **TINY)
+    assert cfg.prefix_len == 3
+    model = VLAModel(cfg, vocab.vocab_size, vocab.tokens_per_query).eval()
+    images = torch.randint(0, 255, (3, 64, 64, 3), dtype=torch.uint8)
+    text, proprio = torch.randn(3, 384), torch.randn(3, 23)
+    allowed = [vocab.allowed_range(p) for p in range(vocab.tokens_per_query)]
+    with torch.no_grad():
+        prefix = model.prefix(images, text, proprio)
+        assert prefix.shape == (3, 3, 32)
+        # the one image token still changes with the scene (the mirrored image)
+        assert not torch.allclose(prefix[:, -1], model.prefix(images.flip(2), text, proprio)[:, -1])
+        ids = model.generate(images, text, proprio, allowed)
+    for p, (lo, hi) in enumerate(allowed):
+        assert ((ids[:, p] >= lo) & (ids[:, p] < hi)).all()
+    with pytest.raises(ValueError, match="backbone_grid"):
+        VLAConfig(backbone_grid=False)
+
+
 def test_turn_loss_counts_only_turning_frames():
     from locomotion.config import ConfigError
     from vla.train import VLARunConfig, turn_loss
@@ -485,9 +507,8 @@ def test_instruction_swap_draws_another_tasks_text_only_when_augmenting(tmp_path
     plain = data.batch(idx, torch.device("cpu"), augment=False, swap_share=0.5)
     assert not plain["swapped"].any()  # validation batches never swap
     # restricted to crawl: go_to frames keep their own text, crawl frames are still swapped
-    only = data.batch(
-        idx, torch.device("cpu"), augment=True, gen=torch.Generator().manual_seed(0), swap_share=0.5, swap_tasks=["crawl"]
-    )
+    gen = torch.Generator().manual_seed(0)
+    only = data.batch(idx, torch.device("cpu"), augment=True, gen=gen, swap_share=0.5, swap_tasks=["crawl"])
     crawl = true_task == data.task_names.index("crawl")
     assert not only["swapped"][~crawl].any() and 0.3 < only["swapped"][crawl].float().mean() < 0.7
     with pytest.raises(ConfigError, match="instruction_swap"):

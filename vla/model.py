@@ -2,9 +2,10 @@
 
 Backbone: a small decoder-only Llama built from a `transformers` config (no download),
 with its KV cache, so a pretrained LLM/VLM can take its place on a bigger machine. The
-prefix is [instruction token, proprio token, image tokens], then BOS and the answer's
-action tokens. Vision: a conv encoder trained with the model (no vision weights exist
-offline). Language: a frozen sentence embedding (`vla.text`) projected to one token.
+prefix is [instruction token, proprio token, image tokens (unless `backbone_grid` is off),
+image-summary token (with `image_summary`)], then BOS and the answer's action tokens.
+Vision: a conv encoder trained with the model (no vision weights exist offline).
+Language: a frozen sentence embedding (`vla.text`) projected to one token.
 Both vocabularies (`vla.actions`) run on the very same backbone and prefix.
 """
 
@@ -52,6 +53,11 @@ class VLAConfig:
     # (scripts/first_frame_probe.py) where the planners without it did not. With
     # train.turn_weight > 0 a head on it also learns which way the expert turns.
     image_summary: bool = False
+    # False: the backbone reads only the image-summary token, not the grid of image tokens
+    # (the summary MLP still sees the whole grid). The prefill is then 4 tokens instead of
+    # 20: it was most of a quart-online-10 query's time, so the decode steps, where the two
+    # vocabularies differ, decide the speed (BENCHMARKS.md, "A shorter prefix").
+    backbone_grid: bool = True
     dropout: float = 0.0
 
     def __post_init__(self) -> None:
@@ -61,12 +67,14 @@ class VLAConfig:
             raise ValueError("hidden must be divisible by heads")
         if self.image_size % self.image_tokens_side:
             raise ValueError("image_size must be divisible by image_tokens_side")
+        if not self.backbone_grid and not self.image_summary:
+            raise ValueError("backbone_grid: false needs image_summary: true (the backbone reads only the summary)")
         if self.image_pool not in ("avg", "max"):
             raise ValueError(f"image_pool must be 'avg' or 'max', got {self.image_pool!r}")
 
     @property
     def prefix_len(self) -> int:
-        return 2 + self.image_tokens_side**2 + int(self.image_summary)
+        return 2 + self.image_tokens_side**2 * int(self.backbone_grid) + int(self.image_summary)
 
 
 class ImageEncoder(nn.Module):
@@ -161,7 +169,9 @@ class VLAModel(nn.Module):
         if self.proprio_keep is not None:
             proprio = proprio * self.proprio_keep
         image = self.image(images, text_emb)
-        parts = [self.text_proj(text_emb)[:, None], self.proprio_proj(proprio)[:, None], image]
+        parts = [self.text_proj(text_emb)[:, None], self.proprio_proj(proprio)[:, None]]
+        if self.cfg.backbone_grid:
+            parts.append(image)
         if self.cfg.image_summary:
             parts.append(self.summary(torch.cat([image.flatten(1), text_emb], dim=1))[:, None])
         return torch.cat(parts, dim=1)

@@ -99,7 +99,9 @@ class VLATrainCfg(RunCfg):
             raise ValueError(f"train.start_seconds must be > 0, got {self.start_seconds}")
         unknown = [t for t in [*self.tasks, *(self.instruction_swap_tasks or [])] if t not in TASKS]
         if unknown:
-            raise ValueError(f"unknown task(s) {unknown} in train.tasks / train.instruction_swap_tasks; choose from {sorted(TASKS)}")
+            raise ValueError(
+                f"unknown task(s) {unknown} in train.tasks / train.instruction_swap_tasks; choose from {sorted(TASKS)}"
+            )
 
 
 @dataclass
@@ -276,9 +278,8 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
         for g in opt.param_groups:
             g["lr"] = lr_at(step, tc)
         idx = sample_batch(rng, len(train_data), tc.batch_size, starts, tc.start_share)
-        b = train_data.batch(
-            idx, device, augment=tc.augment, gen=gen, swap_share=tc.instruction_swap, swap_tasks=tc.instruction_swap_tasks
-        )
+        swap = {"swap_share": tc.instruction_swap, "swap_tasks": tc.instruction_swap_tasks}
+        b = train_data.batch(idx, device, augment=tc.augment, gen=gen, **swap)
         if tc.turn_weight > 0:
             logits, turn = net(b["images"], b["text"], b["proprio"], b["targets"], turn=True)
         else:
