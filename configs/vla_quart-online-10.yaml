@@ -16,11 +16,10 @@
 # it can (BENCHMARKS.md, "The rolling ball in view,
 # swapped instructions"), and go_avoid's rolling ball waits in view.
 # Since the eighth session (2026-12-15) the backbone reads only the image-summary token, not
-# the 4x4 grid (backbone_grid: false; the prefill was most of a query's time; BENCHMARKS.md,
-# "A shorter prefix"), and only crawl's and go_avoid's frames are swapped (30% of
-# them): there the scene alone decides; in the other tasks the text picks one of look-alike
-# boards, gates, trays or objects, and a swap was label noise (BENCHMARKS.md, "Swapping only
-# where the scene decides").
+# the 4x4 grid (backbone_grid: false; the 21-token prefill was 40% of a quart-online-10
+# query's time), and only crawl's and go_avoid's frames are swapped (30% of them): there the scene alone decides; in the other tasks the text picks one of look-alike
+# boards, gates, trays or objects, and a swap was label noise. BENCHMARKS.md, "A shorter
+# prefix, swaps only where the scene decides" (it costs the rolling ball: 16 of 36 vs 28).
 # quart (configs/vla_quart.yaml) uses the same recipe; quart-online-1 still that of 2026-12-14;
 # quart-online-5 that of the fifth session.
 model:

@@ -16,9 +16,9 @@
 # it can (BENCHMARKS.md, "The rolling ball in view,
 # swapped instructions"), and go_avoid's rolling ball waits in view.
 # Since the eighth session (2026-12-15) the backbone reads only the image-summary token, not
-# the 4x4 grid (backbone_grid: false; the prefill was most of a query's time; BENCHMARKS.md,
-# "A shorter prefix"), and only crawl's and go_avoid's frames are swapped (30% of
-# them), as for quart-online-10 (BENCHMARKS.md, "Swapping only where the scene decides").
+# the 4x4 grid (backbone_grid: false; the 21-token prefill was 40% of a quart-online-10
+# query's time), and only crawl's and go_avoid's frames are swapped (30% of them), as for
+# quart-online-10 (BENCHMARKS.md, "A shorter prefix, swaps only where the scene decides").
 # The same recipe as configs/vla_quart-online-10.yaml; quart-online-1 still uses the recipe
 # of 2026-12-14; quart-online-5 that of the fifth session.
 model:

@@ -54,9 +54,10 @@ class VLAConfig:
     # train.turn_weight > 0 a head on it also learns which way the expert turns.
     image_summary: bool = False
     # False: the backbone reads only the image-summary token, not the grid of image tokens
-    # (the summary MLP still sees the whole grid). The prefill is then 4 tokens instead of
-    # 20: it was most of a quart-online-10 query's time, so the decode steps, where the two
-    # vocabularies differ, decide the speed (BENCHMARKS.md, "A shorter prefix").
+    # (the summary MLP still sees the whole grid). The backbone's prefill is then 4 tokens
+    # instead of 20 (with BOS): the prefill is the part of a query both vocabularies share,
+    # so the shorter it is, the more the decode steps (where they differ) decide the speed
+    # (BENCHMARKS.md, "A shorter prefix, swaps only where the scene decides").
     backbone_grid: bool = True
     dropout: float = 0.0
 
