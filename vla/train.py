@@ -270,6 +270,7 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
     rng = np.random.default_rng(tc.seed * 1000 + rank + step)
     t0 = time.time()
     bar = tqdm(total=tc.steps, initial=step, desc=cfg.model.variant, disable=rank != 0)
+    swap = {"swap_share": tc.instruction_swap, "swap_tasks": tc.instruction_swap_tasks}  # instruction swapping
     while step < tc.steps:
         if elapsed0 + time.time() - t0 > tc.max_minutes * 60:
             if rank == 0:
@@ -278,7 +279,6 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
         for g in opt.param_groups:
             g["lr"] = lr_at(step, tc)
         idx = sample_batch(rng, len(train_data), tc.batch_size, starts, tc.start_share)
-        swap = {"swap_share": tc.instruction_swap, "swap_tasks": tc.instruction_swap_tasks}
         b = train_data.batch(idx, device, augment=tc.augment, gen=gen, **swap)
         if tc.turn_weight > 0:
             logits, turn = net(b["images"], b["text"], b["proprio"], b["targets"], turn=True)
