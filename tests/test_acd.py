@@ -126,3 +126,17 @@ def test_quick_training_run(tmp_path):
     train(cfg2, resume=True)
     tok = load_tokenizer(run / "tokenizer.pt")
     assert tok.chunk_len == 5
+
+
+@pytest.mark.parametrize("chunk", [1, 5, 10])
+def test_shipped_tokenizer_matches_its_config(chunk):
+    """configs/acd_chunk<N>.yaml must describe the tokenizer that acd/assets/acd_chunk<N>.pt holds."""
+    from dataclasses import asdict
+
+    from acd.train import ACDRunConfig
+    from locomotion.config import load_config
+
+    cfg = load_config(ACDRunConfig, f"configs/acd_chunk{chunk}.yaml")
+    tok = load_tokenizer(chunk)
+    assert asdict(tok.cfg) == asdict(cfg.model)
+    assert tok.tokens_per_chunk == cfg.model.tokens_per_chunk

@@ -141,9 +141,14 @@ def test_main_job_runs_end_to_end_on_one_episode(tmp_path):
     assert set(out) == {"quart", "quart-online-10"}
     for summary in out.values():
         assert summary["total_episodes"] == 1 and "go_to" in summary["success"]
-    # fuyu-8b: QUART waits 0.5 s for each single command; QUART-Online-10 gets 10 commands per 0.2 s
+    # fuyu-8b: QUART waits 0.5 s for each single command; QUART-Online-10 gets 10 commands
+    # per answer of its shipped tokenizer's few tokens (4: 0.2 s)
+    from acd import load_tokenizer
+
+    fuyu = load_profiles()["fuyu-8b"]
     assert out["quart"]["query_latency_s"] == pytest.approx(0.5, abs=0.02)
-    assert out["quart-online-10"]["query_latency_s"] == pytest.approx(0.2, abs=0.02)
+    acd_latency = fuyu({"tokens": load_tokenizer(10).tokens_per_chunk})
+    assert out["quart-online-10"]["query_latency_s"] == pytest.approx(acd_latency, abs=0.02)
     assert out["quart-online-10"]["command_rate_hz"] > 5 * out["quart"]["command_rate_hz"]
     assert (tmp_path / "compare_fuyu-8b.md").exists() and (tmp_path / "quart-online-10_fuyu-8b.md").exists()
 

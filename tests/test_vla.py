@@ -171,6 +171,28 @@ def test_quick_training_and_resume(tmp_path):
     assert val["first_command_mae"] == pytest.approx(val["command_mae"])  # one command per quart query
 
 
+def test_weight_average_is_what_is_validated_exported_and_resumed(tmp_path):
+    from locomotion.config import ConfigError
+    from vla.train import VLARunConfig, train
+
+    make_fake_dataset(tmp_path / "ds")
+    over = [f"train.data={tmp_path / 'ds'}", f"train.log_root={tmp_path}", "train.ema_decay=0.9", "train.eval_every=6"]
+    run = train(load_config(VLARunConfig, "configs/vla_quick.yaml", [*over, "train.steps=6"]))
+    blob = torch.load(run / "checkpoint.pt", weights_only=True)
+    assert int(blob["ema"]["n_averaged"]) == 6  # one update per optimiser step
+    averaged = {k[len("module.") :]: v for k, v in blob["ema"].items() if k.startswith("module.")}
+    exported = torch.load(run / "planner.pt", weights_only=True)
+    assert exported["info"]["ema_decay"] == 0.9
+    key = "head.weight"
+    assert not torch.equal(averaged[key], blob["model"][key])  # the average lags the raw weights
+    assert exported["info"]["step"] == 6  # the one validation: the export is the average (float16)
+    assert torch.allclose(exported["state_dict"][key].float(), averaged[key], atol=1e-3)
+    train(load_config(VLARunConfig, "configs/vla_quick.yaml", [*over, "train.steps=9"]), resume=True)
+    assert int(torch.load(run / "checkpoint.pt", weights_only=True)["ema"]["n_averaged"]) == 9
+    with pytest.raises(ConfigError, match="ema_decay"):
+        load_config(VLARunConfig, "configs/vla_quick.yaml", [*over, "train.ema_decay=1.0"])
+
+
 def test_ddp_two_cpu_processes(tmp_path):
     make_fake_dataset(tmp_path / "ds")
     env = {**os.environ, "OMP_NUM_THREADS": "1"}

@@ -9,7 +9,7 @@ episode (the same seeded split for every variant, so `train.data`'s held-out epi
 stay held out whatever is added). AdamW with warm-up + cosine decay, image augmentation.
 TensorBoard: loss, token accuracy, validation decoded-command MAE (normalised units).
 Checkpoints (atomic) every `eval_every` steps, `--resume`; the best validation MAE is
-exported to `train.export`.
+exported to `train.export` (of the weight average, with `train.ema_decay` > 0).
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.distributed as dist
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
@@ -80,6 +81,12 @@ class VLATrainCfg(RunCfg):
     # the tasks whose frames may be swapped (None = all): those where the scene alone decides
     # what to do; where the text picks one of look-alike objects a swap is label noise
     instruction_swap_tasks: list[str] | None = None
+    # > 0: keep an exponential moving average of the weights (this decay per step) and
+    # validate, checkpoint-select and export it instead of the raw weights. Why: the raw
+    # weights' closed-loop behaviour moves a lot between nearby steps (one run's crawl went
+    # 0.88 -> 0.58 between two of its checkpoints), and the validation MAE picked an outlier
+    # step; the average is smoother (BENCHMARKS.md, "Two tokens per chunk"). 0 = off.
+    ema_decay: float = 0.0
 
     def __post_init__(self) -> None:
         from tasks import TASKS
@@ -95,6 +102,8 @@ class VLATrainCfg(RunCfg):
             raise ValueError(f"train.target_shift_steps must be >= 0, got {self.target_shift_steps}")
         if not 0.0 <= self.instruction_swap < 1.0:
             raise ValueError(f"train.instruction_swap must be in [0, 1), got {self.instruction_swap}")
+        if not 0.0 <= self.ema_decay < 1.0:
+            raise ValueError(f"train.ema_decay must be in [0, 1), got {self.ema_decay}")
         if self.start_seconds <= 0:
             raise ValueError(f"train.start_seconds must be > 0, got {self.start_seconds}")
         unknown = [t for t in [*self.tasks, *(self.instruction_swap_tasks or [])] if t not in TASKS]
@@ -264,6 +273,13 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
     writer = SummaryWriter(str(run)) if rank == 0 else None
     if step == 0 and tc.turn_pretrain_steps > 0:
         pretrain_turn(model, train_data, starts, tc, device, rank, writer)
+    # the weight average starts after the pre-training; every rank keeps the same one
+    ema = AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(tc.ema_decay)) if tc.ema_decay > 0 else None
+    if ema is not None and resume:
+        if "ema" not in blob:
+            raise ValueError(f"--resume with train.ema_decay > 0: {ckpt} holds no weight average (trained without it)")
+        ema.load_state_dict(blob["ema"])
+    scored = ema.module if ema is not None else model  # what is validated and exported
     unused = cfg.model.image_summary and tc.turn_weight == 0  # the turn head then gets no gradient
     net = torch.nn.parallel.DistributedDataParallel(model, find_unused_parameters=unused) if world > 1 else model
     gen = torch.Generator().manual_seed(tc.seed * 1000 + rank + step)
@@ -293,6 +309,8 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
         opt.step()
+        if ema is not None:
+            ema.update_parameters(model)
         step += 1
         bar.update(1)
         if writer is not None and step % 10 == 0:
@@ -305,7 +323,7 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
             bar.set_postfix(loss=f"{loss.item():.3f}", acc=f"{acc:.2f}")
         if step % tc.eval_every == 0 or step == tc.steps:
             if rank == 0:
-                metrics = evaluate(model, val_data, vocab, device)
+                metrics = evaluate(scored, val_data, vocab, device)
                 for k, v in metrics.items():
                     writer.add_scalar(f"val/{k}", v, step)
                 writer.flush()
@@ -317,10 +335,11 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
                     "wall_minutes": (elapsed0 + time.time() - t0) / 60,
                     "world_size": world,
                     "target_shift_steps": tc.target_shift_steps,
+                    "ema_decay": tc.ema_decay,
                 }
                 if metrics["command_mae"] < best:
                     best = metrics["command_mae"]
-                    save_planner(run / "planner.pt", model, info, vocab=vocab)
+                    save_planner(run / "planner.pt", scored, info, vocab=vocab)
                 blob = {
                     "model": model.state_dict(),
                     "optimizer": opt.state_dict(),
@@ -328,6 +347,8 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
                     "best": best,
                     "elapsed": elapsed0 + time.time() - t0,
                 }
+                if ema is not None:
+                    blob["ema"] = ema.state_dict()
                 atomic_torch_save(blob, ckpt)
             if world > 1:
                 dist.barrier()
