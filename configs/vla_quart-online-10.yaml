@@ -20,6 +20,9 @@
 # query's time), and only crawl's and go_avoid's frames are swapped (30% of them): there the scene alone decides; in the other tasks the text picks one of look-alike
 # boards, gates, trays or objects, and a swap was label noise. BENCHMARKS.md, "A shorter
 # prefix, swaps only where the scene decides" (it costs the rolling ball: 16 of 36 vs 28).
+# Since the ninth session (2026-12-15) the validated, selected and exported weights are an
+# exponential moving average (ema_decay 0.999): 0.86 / 0.84 / 0.58 against 0.82 / 0.81 / 0.56
+# (BENCHMARKS.md, "A weight average"). quart's config does not average yet.
 # quart (configs/vla_quart.yaml) uses the same recipe; quart-online-1 still that of 2026-12-14;
 # quart-online-5 that of the fifth session.
 model:
@@ -43,6 +46,7 @@ train:
   instruction_swap: 0.3
   instruction_swap_tasks: [crawl, go_avoid]
   target_shift_steps: 10
+  ema_decay: 0.999
   steps: 8000
   batch_size: 64
   eval_every: 500

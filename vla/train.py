@@ -84,8 +84,9 @@ class VLATrainCfg(RunCfg):
     # > 0: keep an exponential moving average of the weights (this decay per step) and
     # validate, checkpoint-select and export it instead of the raw weights. Why: the raw
     # weights' closed-loop behaviour moves a lot between nearby steps (one run's crawl went
-    # 0.88 -> 0.58 between two of its checkpoints), and the validation MAE picked an outlier
-    # step; the average is smoother (BENCHMARKS.md, "Two tokens per chunk"). 0 = off.
+    # 0.88 -> 0.58 between two of its checkpoints) and the validation MAE once picked an
+    # outlier step; the average's validation MAE falls steadily (BENCHMARKS.md, "A weight
+    # average"). 0 = off.
     ema_decay: float = 0.0
 
     def __post_init__(self) -> None:
