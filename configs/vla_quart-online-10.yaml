@@ -23,6 +23,11 @@
 # Since the ninth session (2026-12-15) the validated, selected and exported weights are an
 # exponential moving average (ema_decay 0.999): 0.86 / 0.84 / 0.58 against 0.82 / 0.81 / 0.56
 # (BENCHMARKS.md, "A weight average"). quart's config does not average yet.
+# Since the tenth session (2026-12-15) it is told its latency (latency_input_steps: 20, the
+# answer's delay in control steps, clamped to 20) and half of its frames are labelled a random
+# 0-20 steps on, told that shift (random_shift_share: 0.5): one planner for any latency. Told
+# "none" it acts on the present: 0.83 without latency against 0.86 with fuyu-8b (0.79 vs 0.86
+# before); 0.86 / 0.86 / 0.62 under fuyu-8b (BENCHMARKS.md, "Telling the planner its latency").
 # quart (configs/vla_quart.yaml) uses the same recipe; quart-online-1 still that of 2026-12-14;
 # quart-online-5 that of the fifth session.
 model:
@@ -36,6 +41,7 @@ model:
   film: true
   image_summary: true
   backbone_grid: false
+  latency_input_steps: 20
 train:
   data: data/quard
   extra_data: [data/quard_dart]
@@ -46,6 +52,7 @@ train:
   instruction_swap: 0.3
   instruction_swap_tasks: [crawl, go_avoid]
   target_shift_steps: 10
+  random_shift_share: 0.5
   ema_decay: 0.999
   steps: 8000
   batch_size: 64

@@ -7,6 +7,11 @@ in place (``hold="stop"``: nominal posture, zero velocity). The next query is is
 soon as the previous answer arrives (at most one query per 50 Hz step), so a slow
 planner acts on stale images. A fresh answer replaces what is left of the previous
 chunk; with zero latency the planner is therefore re-queried every control step.
+
+A planner with an `expect_latency(seconds)` method is told the latency of its answers: at
+the episode's start the latency model's figure for its `tokens_per_query` (0 s of wall
+time for `measured`), then after every query that query's latency. A latency-reading planner
+(`vla`, `model.latency_input_steps`) plans that far ahead; the others ignore it.
 """
 
 from __future__ import annotations
@@ -83,6 +88,9 @@ def run_episode(
         raise ValueError("hold must be 'last' or 'stop'")
     obs = task.reset(seed)
     planner.reset(task)
+    expect = getattr(planner, "expect_latency", None)
+    if expect is not None:
+        expect(float(latency({"tokens": getattr(planner, "tokens_per_query", 0), "wall_time_s": 0.0})))
     queue: list[np.ndarray] = []
     pending: tuple[float, np.ndarray] | None = None
     last_command = cmds.make_command("trot")
@@ -112,7 +120,10 @@ def run_episode(
             commands = np.atleast_2d(np.asarray(commands, dtype=np.float64))
             if commands.shape[-1] != cmds.COMMAND_DIM or commands.shape[0] < 1:
                 raise ValueError(f"planner {planner.name!r} returned commands of shape {commands.shape}")
-            pending = (t + max(0.0, float(latency(qinfo))), commands)
+            delay = max(0.0, float(latency(qinfo)))
+            pending = (t + delay, commands)
+            if expect is not None:
+                expect(delay)
             queries += 1
             query_times.append(t)
             if t + 1e-9 >= pending[0]:  # zero latency: usable in this very step

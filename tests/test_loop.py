@@ -219,3 +219,31 @@ def test_summary_splits_success_by_scene_kind():
     assert summary["success_by_variant"] == {"go_avoid": {"seen": {"rolling_ball": 0.0, "static": 0.5}}}
     assert summary["episodes_by_variant"]["go_avoid"]["seen"] == {"rolling_ball": 1, "static": 2}
     assert "static 0.50 (2)" in markdown_table(summary)
+
+
+class ToldPlanner(FakePlanner):
+    """Records the latency the loop tells it before each query."""
+
+    tokens_per_query = 4
+
+    def __init__(self):
+        super().__init__(10)
+        self.told = None
+        self.told_at_query: list[float] = []
+
+    def expect_latency(self, seconds):
+        self.told = seconds
+
+    def act(self, obs, task):
+        self.told_at_query.append(self.told)
+        return super().act(obs, task)
+
+
+def test_loop_tells_the_planner_its_latency(walker):
+    task = make_task("go_to", seed=0, walker=walker, render=False)
+    planner = ToldPlanner()
+    run_episode(task, planner, seed=0, latency=make_latency("fuyu-8b"), max_steps=30)
+    # fuyu-8b: 0.05 + 4 x 0.0375 = 0.2 s, told before the first query and kept after each
+    np.testing.assert_allclose(planner.told_at_query, [0.2, 0.2, 0.2])
+    run_episode(task, planner, seed=0, latency=make_latency("none"), max_steps=3)
+    assert planner.told_at_query[-3:] == [0.0, 0.0, 0.0]

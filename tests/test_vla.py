@@ -305,6 +305,7 @@ def test_shipped_planner_matches_its_config(variant):
     planner = load_planner(variant)
     assert asdict(planner.model.cfg) == asdict(cfg.model)
     assert planner.info.get("target_shift_steps", 0) == cfg.train.target_shift_steps
+    assert planner.info.get("random_shift_share", 0.0) == cfg.train.random_shift_share
 
 
 def test_train_tasks_filter_is_checked_and_applied(tmp_path):
@@ -348,7 +349,7 @@ def test_start_turn_agreement_scores_the_first_turn(tmp_path):
     allowed = [vocab.allowed_range(p) for p in range(vocab.tokens_per_query)]
 
     class AlwaysLeft:
-        def generate(self, images, text, proprio, allowed):
+        def generate(self, images, text, proprio, allowed, latency=None):
             left = torch.tensor(cmds.make_command("trot", wz=0.8), dtype=torch.float32)
             return vocab.encode(left.expand(images.shape[0], 1, -1))
 
@@ -537,3 +538,49 @@ def test_instruction_swap_draws_another_tasks_text_only_when_augmenting(tmp_path
         load_config(VLARunConfig, "configs/vla_quick.yaml", ["train.instruction_swap=1.0"])
     with pytest.raises(ConfigError, match="instruction_swap_tasks"):
         load_config(VLARunConfig, "configs/vla_quick.yaml", ["train.instruction_swap_tasks=[crawl,jump]"])
+
+
+def test_latency_reading_planner_is_told_its_delay_and_trains_on_random_shifts(tmp_path):
+    from locomotion.config import ConfigError
+    from vla.data import PlannerData
+    from vla.train import VLARunConfig
+
+    fake_episode(tmp_path / "ds", "go_to", 0, steps=40)  # command row i = arange(12) + i; frames every 5 steps
+    data = PlannerData(str(tmp_path / "ds"), BinVocab(), HashingEncoder(), target_shift=4)
+    idx = np.arange(len(data))
+    steps = torch.tensor(data.ds.index[:, 2])
+    gen = torch.Generator().manual_seed(0)
+    b = data.batch(idx, torch.device("cpu"), augment=True, gen=gen, shift_share=1.0, shift_max=20)
+    # every frame drew its own shift; its label is the command that many steps on (held past the end)
+    assert len(set(b["latency"].tolist())) > 2 and int(b["latency"].max()) <= 20
+    assert torch.equal(b["chunks"][:, 0, 0], torch.minimum(steps + b["latency"], torch.tensor(39)).float())
+    assert torch.equal(b["targets"], data.vocab.encode(b["chunks"]))
+    plain = data.batch(idx, torch.device("cpu"), augment=True, gen=gen)  # no random shift: the fixed one
+    assert (plain["latency"] == 4).all() and torch.equal(plain["targets"], data.targets)
+
+    torch.manual_seed(0)
+    vocab = BinVocab()
+    cfg = VLAConfig(variant="quart", latency_input_steps=20, **TINY)
+    model = VLAModel(cfg, vocab.vocab_size, vocab.tokens_per_query).eval()
+    torch.nn.init.normal_(model.latency_embed.weight)  # as if trained: the delay changes the prefix
+    images = torch.randint(0, 255, (2, 64, 64, 3), dtype=torch.uint8)
+    text, proprio = torch.randn(2, 384), torch.randn(2, 23)
+    with torch.no_grad():
+        now, later = (model.prefix(images, text, proprio, torch.tensor([k, k])) for k in (0, 10))
+        assert not torch.allclose(now[:, 1], later[:, 1]) and torch.equal(now[:, 0], later[:, 0])
+        far = model.prefix(images, text, proprio, torch.tensor([99, 99]))  # clamped to the largest delay
+        assert torch.equal(far, model.prefix(images, text, proprio, torch.tensor([20, 20])))
+        with pytest.raises(ValueError, match="pass latency"):
+            model.prefix(images, text, proprio)
+    planner = Planner(model, vocab, text_encoder=HashingEncoder())
+    planner.info = {"target_shift_steps": 10}
+    img = np.zeros((64, 64, 3), np.uint8)
+    assert planner.act_raw(img, "go", np.zeros(23))[1]["latency_steps_told"] == 10  # untold: as trained
+    planner.expect_latency(0.2 * 0.5)
+    assert planner.act_raw(img, "go", np.zeros(23))[1]["latency_steps_told"] == 5  # 0.1 s = 5 control steps
+    with pytest.raises(ConfigError, match="latency_input_steps"):
+        load_config(VLARunConfig, "configs/vla_quick.yaml", ["train.random_shift_share=0.5"])
+    with pytest.raises(ConfigError, match="latency_input_steps"):
+        load_config(
+            VLARunConfig, "configs/vla_quick.yaml", ["model.latency_input_steps=5", "train.target_shift_steps=10"]
+        )

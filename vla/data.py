@@ -47,11 +47,14 @@ class PlannerData:
             else:
                 self.ds.extend(ds)
         n = len(self.ds)
+        self.vocab = vocab
+        self.target_shift = target_shift
         if n == 0:
             raise ValueError(f"no samples in {root} for these episodes")
-        chunks = np.stack([self.ds.chunk(int(e), int(s) + target_shift) for e, _, s in self.ds.index])
-        self.chunks = torch.tensor(chunks, dtype=torch.float32)
-        self.targets = torch.cat([vocab.encode(self.chunks[i : i + 4096]) for i in range(0, n, 4096)])
+        blocks = [np.arange(a, min(a + 4096, n)) for a in range(0, n, 4096)]
+        parts = [self.shifted(b, np.full(len(b), target_shift)) for b in blocks]
+        self.chunks = torch.cat([c for c, _ in parts])
+        self.targets = torch.cat([t for _, t in parts])
         texts = [ep.meta["instruction"] for ep in self.ds.episodes]
         unique = sorted(set(texts))
         table = text_encoder.encode(unique)
@@ -113,6 +116,13 @@ class PlannerData:
                 out[rows] = others[torch.randint(len(others), (len(rows),), generator=gen)]
         return out
 
+    def shifted(self, idx: np.ndarray, shifts: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """(chunks [B, N, 12], target ids [B, T]) of samples `idx`, each labelled `shifts` steps on."""
+        rows = self.ds.index[np.asarray(idx)]
+        chunks = np.stack([self.ds.chunk(int(e), int(s) + int(k)) for (e, _, s), k in zip(rows, shifts, strict=True)])
+        chunks = torch.tensor(chunks, dtype=torch.float32)
+        return chunks, self.vocab.encode(chunks)
+
     def batch(
         self,
         idx: np.ndarray,
@@ -121,22 +131,35 @@ class PlannerData:
         gen: torch.Generator | None = None,
         swap_share: float = 0.0,
         swap_tasks: list[str] | None = None,
+        shift_share: float = 0.0,
+        shift_max: int = 0,
     ) -> dict[str, torch.Tensor]:
-        """A training batch; with `augment`, jittered images and (`swap_share`) swapped
-        instructions (on the frames of `swap_tasks`, None = every task)."""
+        """A training batch; with `augment`, jittered images, (`swap_share`) swapped
+        instructions (on the frames of `swap_tasks`, None = every task) and (`shift_share`)
+        frames labelled a random 0..`shift_max` steps on instead of `target_shift`.
+        "latency" is each frame's label shift: what a latency-reading planner is told."""
         images = self.images(idx)
         i = torch.as_tensor(idx)
         text_index = self.text_index[i]
+        targets, chunks = self.targets[i], self.chunks[i]
+        latency = torch.full((len(idx),), self.target_shift, dtype=torch.long)
         if augment:
             images = augment_images(images, gen)
             text_index = self.swap_instructions(text_index, swap_share, gen, swap_tasks)
+            if shift_share > 0:
+                rows = torch.nonzero(torch.rand(len(idx), generator=gen) < shift_share)[:, 0]
+                if len(rows):
+                    latency[rows] = torch.randint(0, shift_max + 1, (len(rows),), generator=gen)
+                    targets, chunks = targets.clone(), chunks.clone()
+                    chunks[rows], targets[rows] = self.shifted(np.asarray(idx)[rows.numpy()], latency[rows].numpy())
         return {
             "images": images.to(device),
             "text": self.text_table[text_index].to(device),
             "swapped": text_index != self.text_index[i],
             "proprio": self.proprio[i].to(device),
-            "targets": self.targets[i].to(device),
-            "chunks": self.chunks[i],
+            "targets": targets.to(device),
+            "chunks": chunks,
+            "latency": latency.to(device),
         }
 
 

@@ -59,6 +59,12 @@ class VLAConfig:
     # so the shorter it is, the more the decode steps (where they differ) decide the speed
     # (BENCHMARKS.md, "A shorter prefix, swaps only where the scene decides").
     backbone_grid: bool = True
+    # > 0: the planner is told its answer's delay (in 50 Hz control steps, clamped to this
+    # many), a learned embedding added to the proprio token (no longer prefill). Trained with
+    # train.random_shift_share, labels shifted by the delay it is told, one planner serves any
+    # latency: with none it acts on the present, under fuyu-8b 0.2 s ahead (BENCHMARKS.md,
+    # "Telling the planner its latency"). 0 = off (a fixed shift is baked into the labels).
+    latency_input_steps: int = 0
     dropout: float = 0.0
 
     def __post_init__(self) -> None:
@@ -70,6 +76,8 @@ class VLAConfig:
             raise ValueError("image_size must be divisible by image_tokens_side")
         if not self.backbone_grid and not self.image_summary:
             raise ValueError("backbone_grid: false needs image_summary: true (the backbone reads only the summary)")
+        if self.latency_input_steps < 0:
+            raise ValueError(f"latency_input_steps must be >= 0, got {self.latency_input_steps}")
         if self.image_pool not in ("avg", "max"):
             raise ValueError(f"image_pool must be 'avg' or 'max', got {self.image_pool!r}")
 
@@ -146,6 +154,9 @@ class VLAModel(nn.Module):
         # 1 = seen, 0 = hidden proprio dims; built once (not per query), not part of the weights
         self.register_buffer("proprio_keep", None if bool(keep.all()) else keep, persistent=False)
         self.proprio_proj = nn.Sequential(nn.Linear(cfg.proprio_dim, h), nn.GELU(), nn.Linear(h, h))
+        if cfg.latency_input_steps:
+            self.latency_embed = nn.Embedding(cfg.latency_input_steps + 1, h)
+            nn.init.zeros_(self.latency_embed.weight)  # starts as a planner that is not told
         self.action_embed = nn.Embedding(vocab_size + 1, h)
         self.answer_pos = nn.Embedding(tokens_per_query + 1, h)
         llama = LlamaConfig(
@@ -166,11 +177,23 @@ class VLAModel(nn.Module):
         self.backbone.embed_tokens = None  # we always pass inputs_embeds
         self.head = nn.Linear(h, vocab_size)
 
-    def prefix(self, images: torch.Tensor, text_emb: torch.Tensor, proprio: torch.Tensor) -> torch.Tensor:
+    def prefix(
+        self,
+        images: torch.Tensor,
+        text_emb: torch.Tensor,
+        proprio: torch.Tensor,
+        latency: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """The backbone's prefix tokens; `latency` [B] (control steps) with latency_input_steps > 0."""
         if self.proprio_keep is not None:
             proprio = proprio * self.proprio_keep
         image = self.image(images, text_emb)
-        parts = [self.text_proj(text_emb)[:, None], self.proprio_proj(proprio)[:, None]]
+        state = self.proprio_proj(proprio)
+        if self.cfg.latency_input_steps:
+            if latency is None:
+                raise ValueError("this planner reads its latency (model.latency_input_steps > 0): pass latency")
+            state = state + self.latency_embed(latency.long().clamp(0, self.cfg.latency_input_steps))
+        parts = [self.text_proj(text_emb)[:, None], state[:, None]]
         if self.cfg.backbone_grid:
             parts.append(image)
         if self.cfg.image_summary:
@@ -187,13 +210,13 @@ class VLAModel(nn.Module):
         pos = torch.arange(start, start + ids.shape[1], device=ids.device)
         return self.action_embed(ids) + self.answer_pos(pos)[None]
 
-    def forward(self, images, text_emb, proprio, targets: torch.Tensor, turn: bool = False):
+    def forward(self, images, text_emb, proprio, targets: torch.Tensor, turn: bool = False, latency=None):
         """Teacher forcing: logits [B, T, V] predicting `targets` [B, T] (and, with `turn`,
         the auxiliary left-turn logits [B])."""
         b = targets.shape[0]
         bos = torch.full((b, 1), self.bos_id, dtype=torch.long, device=targets.device)
         answer_in = torch.cat([bos, targets[:, :-1]], dim=1)
-        prefix = self.prefix(images, text_emb, proprio)
+        prefix = self.prefix(images, text_emb, proprio, latency)
         x = torch.cat([prefix, self.embed_answer(answer_in, 0)], dim=1)
         hidden = self.backbone(inputs_embeds=x, use_cache=False).last_hidden_state
         logits = self.head(hidden[:, -targets.shape[1] :])
@@ -201,7 +224,7 @@ class VLAModel(nn.Module):
 
     @torch.no_grad()
     def generate(
-        self, images, text_emb, proprio, allowed: list[tuple[int, int]], timings: dict | None = None
+        self, images, text_emb, proprio, allowed: list[tuple[int, int]], timings: dict | None = None, latency=None
     ) -> torch.Tensor:
         """Greedy constrained decoding with the KV cache: position p only picks ids in allowed[p]."""
         import time
@@ -211,7 +234,7 @@ class VLAModel(nn.Module):
         t0 = time.perf_counter()
         cache = DynamicCache()
         bos = torch.full((b, 1), self.bos_id, dtype=torch.long, device=dev)
-        x = torch.cat([self.prefix(images, text_emb, proprio), self.embed_answer(bos, 0)], dim=1)
+        x = torch.cat([self.prefix(images, text_emb, proprio, latency), self.embed_answer(bos, 0)], dim=1)
         hidden = self.backbone(inputs_embeds=x, cache=cache, use_cache=True).last_hidden_state[:, -1]
         t1 = time.perf_counter()
         out = torch.empty((b, len(allowed)), dtype=torch.long, device=dev)

@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from locomotion.config import ConfigError, from_dict
+from locomotion.constants import CONTROL_HZ
 from locomotion.io import load_checked
 from vla.actions import make_vocab
 from vla.model import VARIANTS, VLAConfig, VLAModel
@@ -69,9 +70,29 @@ class Planner:
         self.text = text_encoder or make_text_encoder(model.cfg.text_encoder, device)
         self.allowed = [vocab.allowed_range(p) for p in range(vocab.tokens_per_query)]
         self.info: dict = {}  # the training run's record (step, val scores, target_shift_steps), set on load
+        self.latency_steps: int | None = None  # the delay a latency-reading planner is told; None = as trained
 
     def reset(self, task=None) -> None:
         pass
+
+    @property
+    def tokens_per_query(self) -> int:
+        return self.vocab.tokens_per_query
+
+    @property
+    def reads_latency(self) -> bool:
+        return bool(self.model.cfg.latency_input_steps)
+
+    def expect_latency(self, seconds: float) -> None:
+        """Tell the planner how long its answers take to arrive (the closed loop does, after
+        every query): a latency-reading planner then plans that far ahead. Ignored otherwise."""
+        self.latency_steps = max(0, round(float(seconds) * CONTROL_HZ))
+
+    def _latency_input(self) -> torch.Tensor | None:
+        if not self.reads_latency:
+            return None
+        steps = self.latency_steps if self.latency_steps is not None else int(self.info.get("target_shift_steps", 0))
+        return torch.tensor([steps], device=self.device)
 
     @torch.no_grad()
     def act_raw(self, image: np.ndarray, instruction: str, proprio: np.ndarray) -> tuple[np.ndarray, dict]:
@@ -84,7 +105,8 @@ class Planner:
         text = self.text.encode([instruction]).to(self.device)
         prop = torch.as_tensor(np.asarray(proprio, dtype=np.float32), device=self.device)[None]
         timings: dict[str, float] = {}
-        ids = self.model.generate(img, text, prop, self.allowed, timings)
+        latency = self._latency_input()
+        ids = self.model.generate(img, text, prop, self.allowed, timings, latency=latency)
         commands = self.vocab.decode(ids.cpu())[0].numpy().astype(np.float64)
         info = {
             "tokens": int(ids.shape[1]),
@@ -92,6 +114,8 @@ class Planner:
             **timings,
             "token_ids": ids[0].tolist(),
         }
+        if latency is not None:
+            info["latency_steps_told"] = int(latency[0])
         return commands, info
 
     def act(self, obs: dict[str, Any], task=None) -> tuple[np.ndarray, dict]:

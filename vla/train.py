@@ -73,6 +73,12 @@ class VLATrainCfg(RunCfg):
     # image was taken; trained on unshifted chunks the planner then acts on a world that
     # has moved on (it over-turns). 10 = the fuyu-8b profile's 0.2 s for quart-online-10.
     target_shift_steps: int = 0
+    # Share of the main loop's frames labelled a random 0..model.latency_input_steps steps on
+    # instead of target_shift_steps, the planner told that shift as its latency (needs
+    # model.latency_input_steps > 0). Why: a fixed shift makes the planner act 0.2 s early
+    # wherever it is faster than the latency it was trained for (with `--latency none`
+    # go_avoid's static blocks fell from 22 to 12 of 27, BENCHMARKS.md). 0 = off.
+    random_shift_share: float = 0.0
     # Share of the main loop's training frames whose instruction is replaced by one of
     # another task (labels unchanged; `PlannerData.swap_instructions`): the planner learns
     # to take the task from the scene where the scene decides it, so that a paraphrase the
@@ -101,6 +107,8 @@ class VLATrainCfg(RunCfg):
             )
         if self.target_shift_steps < 0:
             raise ValueError(f"train.target_shift_steps must be >= 0, got {self.target_shift_steps}")
+        if not 0.0 <= self.random_shift_share <= 1.0:
+            raise ValueError(f"train.random_shift_share must be in [0, 1], got {self.random_shift_share}")
         if not 0.0 <= self.instruction_swap < 1.0:
             raise ValueError(f"train.instruction_swap must be in [0, 1), got {self.instruction_swap}")
         if not 0.0 <= self.ema_decay < 1.0:
@@ -124,6 +132,12 @@ class VLARunConfig:
             raise ValueError(
                 "train.turn_weight / turn_pretrain_steps > 0 need model.image_summary: true (the turn head reads it)"
             )
+        told = self.model.latency_input_steps
+        if self.train.random_shift_share > 0 and not told:
+            raise ValueError("train.random_shift_share > 0 needs model.latency_input_steps > 0 (to tell the shift)")
+        if told and self.train.target_shift_steps > told:
+            shift = self.train.target_shift_steps
+            raise ValueError(f"train.target_shift_steps ({shift}) must be <= model.latency_input_steps ({told})")
 
 
 def episode_split(root: str, val_fraction: float, seed: int) -> tuple[list[str], list[str]]:
@@ -142,11 +156,11 @@ def evaluate(model, data: PlannerData, vocab, device, max_samples: int = 1024) -
     turns = start_turn_agreement(model, data, vocab, device, allowed)
     for s in range(0, len(idx), 128):
         b = data.batch(idx[s : s + 128], device)
-        logits = model(b["images"], b["text"], b["proprio"], b["targets"])
+        logits = model(b["images"], b["text"], b["proprio"], b["targets"], latency=b["latency"])
         losses.append(torch.nn.functional.cross_entropy(logits.flatten(0, 1), b["targets"].flatten()).item())
         correct += int((logits.argmax(-1) == b["targets"]).sum())
         total += b["targets"].numel()
-        ids = model.generate(b["images"], b["text"], b["proprio"], allowed)
+        ids = model.generate(b["images"], b["text"], b["proprio"], allowed, latency=b["latency"])
         decoded = vocab.decode(ids.cpu())
         err = np.abs(cmds.normalize(decoded.numpy()) - cmds.normalize(b["chunks"].numpy()))
         maes.append(err.mean())
@@ -176,7 +190,8 @@ def start_turn_agreement(model, data: PlannerData, vocab, device, allowed, min_r
     hits = []
     for s in range(0, len(idx), 128):
         b = data.batch(idx[s : s + 128], device)
-        decoded = vocab.decode(model.generate(b["images"], b["text"], b["proprio"], allowed).cpu())
+        ids = model.generate(b["images"], b["text"], b["proprio"], allowed, latency=b["latency"])
+        decoded = vocab.decode(ids.cpu())
         hits.append((mean_yaw_rate(decoded).sign() == mean_yaw_rate(b["chunks"]).sign()).numpy())
     return {"start_turn_agreement": float(np.concatenate(hits).mean()), "start_turn_frames": float(len(idx))}
 
@@ -217,7 +232,7 @@ def pretrain_turn(
     rng = np.random.default_rng(tc.seed * 1000 + rank + 7)
     for k in tqdm(range(tc.turn_pretrain_steps), desc="turn pre-training", disable=rank != 0):
         b = data.batch(rng.choice(pool, tc.batch_size), device, augment=tc.augment, gen=gen)
-        logits = model.turn_logits(model.prefix(b["images"], b["text"], b["proprio"]))
+        logits = model.turn_logits(model.prefix(b["images"], b["text"], b["proprio"], b["latency"]))
         loss = turn_loss(logits, b["chunks"].to(device), tc.turn_min_rate)
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -253,6 +268,10 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
     load = partial(PlannerData, tc.data, vocab, text, tasks=only, target_shift=tc.target_shift_steps)
     train_data = load(episodes=train_eps, extra=tuple((r, t) for r, t, _ in extra))
     val_data = load(episodes=val_eps, extra=tuple((r, v) for r, _, v in extra if v)) if val_eps else train_data
+    # a planner told its latency is also scored told "none" (labels unshifted): logged, not selected on
+    val_now = None
+    if cfg.model.latency_input_steps and tc.target_shift_steps and val_eps and rank == 0:
+        val_now = load(episodes=val_eps, extra=tuple((r, v) for r, _, v in extra if v), target_shift=0)
     starts = train_data.start_indices(tc.start_seconds)
     model.to(device)
     params = sum(p.numel() for p in model.parameters())
@@ -288,6 +307,7 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
     t0 = time.time()
     bar = tqdm(total=tc.steps, initial=step, desc=cfg.model.variant, disable=rank != 0)
     swap = {"swap_share": tc.instruction_swap, "swap_tasks": tc.instruction_swap_tasks}  # instruction swapping
+    swap.update(shift_share=tc.random_shift_share, shift_max=cfg.model.latency_input_steps)  # random label shifts
     while step < tc.steps:
         if elapsed0 + time.time() - t0 > tc.max_minutes * 60:
             if rank == 0:
@@ -298,9 +318,9 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
         idx = sample_batch(rng, len(train_data), tc.batch_size, starts, tc.start_share)
         b = train_data.batch(idx, device, augment=tc.augment, gen=gen, **swap)
         if tc.turn_weight > 0:
-            logits, turn = net(b["images"], b["text"], b["proprio"], b["targets"], turn=True)
+            logits, turn = net(b["images"], b["text"], b["proprio"], b["targets"], turn=True, latency=b["latency"])
         else:
-            logits = net(b["images"], b["text"], b["proprio"], b["targets"])
+            logits = net(b["images"], b["text"], b["proprio"], b["targets"], latency=b["latency"])
         loss = torch.nn.functional.cross_entropy(logits.flatten(0, 1), b["targets"].flatten())
         if tc.turn_weight > 0:
             keep = ~b["swapped"].to(device)
@@ -327,6 +347,11 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
                 metrics = evaluate(scored, val_data, vocab, device)
                 for k, v in metrics.items():
                     writer.add_scalar(f"val/{k}", v, step)
+                if val_now is not None:
+                    metrics_now = evaluate(scored, val_now, vocab, device)
+                    for k in ("command_mae", "first_command_mae"):
+                        writer.add_scalar(f"val_latency0/{k}", metrics_now[k], step)
+                        metrics[f"latency0_{k}"] = metrics_now[k]
                 writer.flush()
                 info = {
                     "step": step,
@@ -336,6 +361,7 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
                     "wall_minutes": (elapsed0 + time.time() - t0) / 60,
                     "world_size": world,
                     "target_shift_steps": tc.target_shift_steps,
+                    "random_shift_share": tc.random_shift_share,
                     "ema_decay": tc.ema_decay,
                 }
                 if metrics["command_mae"] < best:
