@@ -19,6 +19,11 @@
 # the 4x4 grid (backbone_grid: false; the 21-token prefill was 40% of a quart-online-10
 # query's time), and only crawl's and go_avoid's frames are swapped (30% of them), as for
 # quart-online-10 (BENCHMARKS.md, "A shorter prefix, swaps only where the scene decides").
+# Since the tenth session (2026-12-15) its weights are averaged (ema_decay: 0.999) and it is
+# told its latency (latency_input_steps: 50, half of its frames labelled a random 0-50 steps
+# on: random_shift_share: 0.5), as quart-online-10 is: 0.61 / 0.58 / 0.37 under fuyu-8b against
+# 0.66 / 0.60 / 0.38 before, go_avoid 0.38 / 0.42 / 0.38 against 0.28 / 0.30 / 0.32 (BENCHMARKS.md,
+# "Telling the planner its latency").
 # The same recipe as configs/vla_quart-online-10.yaml; quart-online-1 still uses the recipe
 # of 2026-12-14; quart-online-5 that of the fifth session.
 model:
@@ -32,6 +37,7 @@ model:
   film: true
   image_summary: true
   backbone_grid: false
+  latency_input_steps: 50
 train:
   data: data/quard
   extra_data: [data/quard_dart]
@@ -42,6 +48,8 @@ train:
   instruction_swap: 0.3
   instruction_swap_tasks: [crawl, go_avoid]
   target_shift_steps: 25
+  random_shift_share: 0.5
+  ema_decay: 0.999
   steps: 8000
   batch_size: 64
   eval_every: 500
