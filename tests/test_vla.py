@@ -169,6 +169,7 @@ def test_quick_training_and_resume(tmp_path):
     val = planner.info["val"]
     assert set(val) >= {"loss", "token_accuracy", "command_mae", "first_command_mae"}
     assert val["first_command_mae"] == pytest.approx(val["command_mae"])  # one command per quart query
+    assert planner.info["seed"] == 0 and planner.info["val_fraction"] == 0.15  # what vla.bench holds out
 
 
 def test_weight_average_is_what_is_validated_exported_and_resumed(tmp_path):
@@ -483,8 +484,9 @@ def test_bench_scores_a_shifted_planner_against_its_own_labels(tmp_path):
 
     for seed in range(8):  # vx ramps over each episode, so a shifted label differs from the frame's own
         path = fake_episode(tmp_path, "go_to", seed, steps=40)
+        ramp = np.linspace(-1, 1, 40) * (0.3 + 0.1 * seed)  # and each episode's ramp is its own
         arrays = {
-            "commands": np.stack([cmds.make_command("trot", vx=v) for v in np.linspace(-1, 1, 40)]).astype(np.float32),
+            "commands": np.stack([cmds.make_command("trot", vx=v) for v in ramp]).astype(np.float32),
             "proprio": np.zeros((40, 23), np.float32),
             "position": np.zeros((40, 3), np.float32),
             "yaw": np.zeros(40, np.float32),
@@ -505,6 +507,12 @@ def test_bench_scores_a_shifted_planner_against_its_own_labels(tmp_path):
     assert shifted["target_shift_steps"] == 10
     assert shifted["val_command_mae_unshifted"] == plain["val_command_mae"]
     assert abs(shifted["val_command_mae"] - plain["val_command_mae"]) > 1e-4
+    # a run trained with another seed held out other episodes: those are the ones scored
+    from vla.train import episode_split
+
+    assert episode_split(str(tmp_path), 0.15, 0)[1] != episode_split(str(tmp_path), 0.15, 3)[1]
+    planner.info = {"seed": 3, "val_fraction": 0.15}
+    assert validation_scores(planner, str(tmp_path), 64)["val_command_mae"] != plain["val_command_mae"]
 
 
 def test_instruction_swap_draws_another_tasks_text_only_when_augmenting(tmp_path):

@@ -141,8 +141,10 @@ def validation_scores(planner: Planner, data_root: str, max_samples: int) -> dic
     from vla.data import PlannerData
     from vla.train import VLATrainCfg, episode_split, evaluate
 
+    # the run's own held-out episodes (files written before the seed was recorded: the defaults)
     tc = VLATrainCfg()
-    _, val_eps = episode_split(data_root, tc.val_fraction, tc.seed)
+    seed, fraction = planner.info.get("seed", tc.seed), planner.info.get("val_fraction", tc.val_fraction)
+    _, val_eps = episode_split(data_root, fraction, seed)
     shift = int(planner.info.get("target_shift_steps", 0))
     scores = {}
     for s in {shift, 0}:  # one pass for an unshifted planner

@@ -363,6 +363,9 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
                     "target_shift_steps": tc.target_shift_steps,
                     "random_shift_share": tc.random_shift_share,
                     "ema_decay": tc.ema_decay,
+                    # which episodes were held out: vla.bench scores the same ones
+                    "seed": tc.seed,
+                    "val_fraction": tc.val_fraction,
                 }
                 if metrics["command_mae"] < best:
                     best = metrics["command_mae"]
