@@ -502,6 +502,10 @@ def test_bench_scores_a_shifted_planner_against_its_own_labels(tmp_path):
     planner.info = {}
     plain = validation_scores(planner, str(tmp_path), 64)
     assert plain["target_shift_steps"] == 0 and plain["val_command_mae"] == plain["val_command_mae_unshifted"]
+    # the split by dimension and by task adds up to the whole (one batch, one task here)
+    assert list(plain["val_command_mae_per_dim"]) == list(cmds.COMMAND_NAMES)
+    assert np.mean(list(plain["val_command_mae_per_dim"].values())) == pytest.approx(plain["val_command_mae"], abs=1e-4)
+    assert plain["val_command_mae_per_task"] == {"go_to": pytest.approx(plain["val_command_mae"], abs=1e-4)}
     planner.info = {"target_shift_steps": 10}
     shifted = validation_scores(planner, str(tmp_path), 64)
     assert shifted["target_shift_steps"] == 10

@@ -13,7 +13,9 @@ dataset present (`--data`, default data/quard) the shipped planners are also sco
 the held-out episodes of training: `val_command_mae` (over each variant's whole chunk)
 and `val_first_command_mae` (the first command only: the same horizon for every variant),
 both against the labels the planner was trained on (`target_shift_steps` after the frame),
-and the same against the unshifted commands (`val_command_mae_unshifted`, ...).
+and the same against the unshifted commands (`val_command_mae_unshifted`, ...);
+`val_command_mae_per_dim` and `val_command_mae_per_task` (and `_unshifted`) split the
+first by command dimension and by task.
 `--untrained` times freshly initialised models of the shipped configs (latency does not
 depend on the weights) when no trained planners exist yet.
 
@@ -152,8 +154,8 @@ def validation_scores(planner: Planner, data_root: str, max_samples: int) -> dic
         scores[s] = evaluate(planner.model, data, planner.vocab, planner.device, max_samples=max_samples)
     out: dict = {"target_shift_steps": shift}
     for key, s in (("", shift), ("_unshifted", 0)):
-        out[f"val_command_mae{key}"] = scores[s]["command_mae"]
-        out[f"val_first_command_mae{key}"] = scores[s]["first_command_mae"]
+        for name in ("command_mae", "first_command_mae", "command_mae_per_dim", "command_mae_per_task"):
+            out[f"val_{name}{key}"] = scores[s][name]
     return out
 
 

@@ -151,7 +151,7 @@ def episode_split(root: str, val_fraction: float, seed: int) -> tuple[list[str],
 def evaluate(model, data: PlannerData, vocab, device, max_samples: int = 1024) -> dict[str, float]:
     model.eval()
     idx = np.unique(np.linspace(0, len(data) - 1, min(len(data), max_samples)).astype(int))  # all tasks
-    losses, correct, total, maes, first = [], 0, 0, [], []
+    losses, correct, total, maes, first, errs = [], 0, 0, [], [], []
     allowed = [vocab.allowed_range(p) for p in range(vocab.tokens_per_query)]
     turns = start_turn_agreement(model, data, vocab, device, allowed)
     for s in range(0, len(idx), 128):
@@ -165,12 +165,18 @@ def evaluate(model, data: PlannerData, vocab, device, max_samples: int = 1024) -
         err = np.abs(cmds.normalize(decoded.numpy()) - cmds.normalize(b["chunks"].numpy()))
         maes.append(err.mean())
         first.append(err[:, 0].mean())
+        errs.append(err.mean(1))
     model.train()
+    per_frame = np.concatenate(errs)  # [frames, 12]: each frame's chunk-mean error per dimension
+    tasks = np.array([data.ds.episodes[int(data.ds.index[i, 0])].meta["task"] for i in idx])
     return {
         "loss": float(np.mean(losses)),
         "token_accuracy": correct / max(total, 1),
         "command_mae": float(np.mean(maes)),
         "first_command_mae": float(np.mean(first)),  # the same horizon for every variant
+        # where the error lies (not logged to TensorBoard): per command dimension and per task
+        "command_mae_per_dim": dict(zip(cmds.COMMAND_NAMES, per_frame.mean(0).round(5).tolist(), strict=True)),
+        "command_mae_per_task": {str(t): round(float(per_frame[tasks == t].mean()), 5) for t in sorted(set(tasks))},
         **turns,
     }
 
@@ -346,7 +352,8 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
             if rank == 0:
                 metrics = evaluate(scored, val_data, vocab, device)
                 for k, v in metrics.items():
-                    writer.add_scalar(f"val/{k}", v, step)
+                    if not isinstance(v, dict):
+                        writer.add_scalar(f"val/{k}", v, step)
                 if val_now is not None:
                     metrics_now = evaluate(scored, val_now, vocab, device)
                     for k in ("command_mae", "first_command_mae"):
