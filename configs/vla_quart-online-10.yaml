@@ -28,8 +28,11 @@
 # 0-20 steps on, told that shift (random_shift_share: 0.5): one planner for any latency. Told
 # "none" it acts on the present: 0.83 without latency against 0.86 with fuyu-8b (0.79 vs 0.86
 # before); 0.86 / 0.86 / 0.62 under fuyu-8b (BENCHMARKS.md, "Telling the planner its latency").
-# quart (configs/vla_quart.yaml) uses the same recipe; quart-online-1 still that of 2026-12-14;
-# quart-online-5 that of the fifth session.
+# Since the eleventh session (2026-12-16) it trains 13000 steps instead of 8000 (41.6 min in all
+# on 2 cores, within the 45-min budget): validation MAE told no latency 0.0160 against 0.0223
+# (quart's 0.0169), 0.91 / 0.89 / 0.60 under fuyu-8b (BENCHMARKS.md, "Training longer").
+# quart (configs/vla_quart.yaml) uses the same recipe with 8000 steps (its 45 minutes hold
+# about 11000); quart-online-1 still that of 2026-12-14; quart-online-5 that of the fifth session.
 model:
   variant: quart-online-10
   hidden: 256
@@ -54,7 +57,7 @@ train:
   target_shift_steps: 10
   random_shift_share: 0.5
   ema_decay: 0.999
-  steps: 8000
+  steps: 13000
   batch_size: 64
   eval_every: 500
   max_minutes: 45.0
