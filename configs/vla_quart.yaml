@@ -24,6 +24,11 @@
 # on: random_shift_share: 0.5), as quart-online-10 is: 0.61 / 0.58 / 0.37 under fuyu-8b against
 # 0.66 / 0.60 / 0.38 before, go_avoid 0.38 / 0.42 / 0.38 against 0.28 / 0.30 / 0.32 (BENCHMARKS.md,
 # "Telling the planner its latency").
+# Since the twelfth session (2026-12-16) it trains as long as its 45 minutes allow (steps: 11000;
+# on 2 cores max_minutes stops the main loop near step 10300, 48 min in all with pre-training):
+# validation MAE told no latency 0.0148 against 0.0169 with 8000 steps, 0.68 / 0.62 / 0.42
+# under fuyu-8b against 0.61 / 0.58 / 0.37 (BENCHMARKS.md, "Training longer" and "The
+# baseline given its whole budget"), so the comparison does not rest on one side training longer.
 # The same recipe as configs/vla_quart-online-10.yaml; quart-online-1 still uses the recipe
 # of 2026-12-14; quart-online-5 that of the fifth session.
 model:
@@ -50,7 +55,7 @@ train:
   target_shift_steps: 25
   random_shift_share: 0.5
   ema_decay: 0.999
-  steps: 8000
+  steps: 11000
   batch_size: 64
   eval_every: 500
   max_minutes: 45.0
