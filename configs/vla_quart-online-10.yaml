@@ -31,8 +31,8 @@
 # Since the eleventh session (2026-12-16) it trains 13000 steps instead of 8000 (41.6 min in all
 # on 2 cores, within the 45-min budget): validation MAE told no latency 0.0160 against 0.0223
 # (quart's 0.0169), 0.91 / 0.89 / 0.60 under fuyu-8b (BENCHMARKS.md, "Training longer").
-# quart (configs/vla_quart.yaml) uses the same recipe with 8000 steps (its 45 minutes hold
-# about 11000); quart-online-1 still that of 2026-12-14; quart-online-5 that of the fifth session.
+# quart (configs/vla_quart.yaml) uses the same recipe with 11000 steps since the twelfth
+# session (as many as its 45 minutes hold); quart-online-1 still that of 2026-12-14; quart-online-5 that of the fifth session.
 model:
   variant: quart-online-10
   hidden: 256
