@@ -11,7 +11,7 @@ from tasks.dataset import ChunkDataset, load_manifest, write_episode
 needs_walker = pytest.mark.skipif(not SHIPPED_WALKER.is_file(), reason="no shipped walker yet")
 
 
-def fake_episode(root, task, seed, steps=40, success=True):
+def fake_episode(root, task, seed, steps=40, success=True, instruction=None):
     cmds = np.tile(np.arange(12, dtype=np.float32), (steps, 1)) + np.arange(steps, dtype=np.float32)[:, None]
     arrays = {
         "commands": cmds,
@@ -27,7 +27,7 @@ def fake_episode(root, task, seed, steps=40, success=True):
         "task": task,
         "split": "seen",
         "seed": seed,
-        "instruction": f"go {seed}",
+        "instruction": instruction or f"go {seed}",
         "success": success,
         "failure": None,
         "length": steps,

@@ -15,7 +15,7 @@ from tests.test_dataset import fake_episode
 from vla.actions import ACDVocab, BinVocab
 from vla.model import VLAConfig, VLAModel
 from vla.planner import Planner, PlannerError, load_planner, save_planner
-from vla.text import HashingEncoder
+from vla.text import ColourPriorEncoder, HashingEncoder
 
 TINY = dict(hidden=32, layers=1, heads=2, mlp=64, text_encoder="hashing")
 
@@ -216,6 +216,28 @@ def test_ddp_two_cpu_processes(tmp_path):
     res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-3000:]
     assert (tmp_path / "vla_quick" / "planner.pt").exists()
+
+
+def test_colour_prior_appends_the_named_colour():
+    enc = ColourPriorEncoder(base=HashingEncoder())
+    assert enc.colour_of("go to the orange egg") == enc.lexicon["orange"]
+    assert enc.colour_of("put the ball in the light blue tray") == enc.lexicon["light blue"]  # two words first
+    assert enc.colour_of("crawl under the bar") is None
+    out = enc.encode(["go to the red ball", "crawl under the bar"])
+    assert out.shape == (2, HashingEncoder.dim + 4) and enc.dim == out.shape[1]
+    torch.testing.assert_close(out[:, :-4], HashingEncoder().encode(["go to the red ball", "crawl under the bar"]))
+    red = torch.tensor(enc.lexicon["red"]) * 2 - 1
+    torch.testing.assert_close(out[0, -4:], torch.cat([red, torch.ones(1)]))
+    assert (out[1, -4:] == 0).all()
+    assert enc.colour_of("go to the pink ball") != enc.colour_of("go to the purple ball")
+
+
+def test_text_dim_must_match_the_text_encoder():
+    VLAConfig(text_encoder="minilm+colour", text_dim=388)
+    with pytest.raises(ValueError, match="does not match text_encoder"):
+        VLAConfig(text_encoder="minilm+colour")
+    with pytest.raises(ValueError, match="unknown text_encoder"):
+        VLAConfig(text_encoder="clip")
 
 
 def test_hidden_proprio_does_not_reach_the_planner():
@@ -455,6 +477,9 @@ def test_first_frame_probe_script_runs(capsys):
     out = probe.main(["--scenes", "4", "--steps", "3", "--workers", "1", "--film", "--json"])
     assert 0.0 <= out["val_turn_accuracy"] <= 1.0 and out["train_frames"] > 0
     assert set(out["val_turn_accuracy_per_task"]) <= set(probe.GROUNDED_TASKS)
+    args = ["--scenes", "3", "--steps", "2", "--workers", "1", "--film", "--json", "--text-encoder", "minilm+colour"]
+    out = probe.main([*args, "--test-split", "unseen_visual", "--test-scenes", "3"])
+    assert out["test_split"] == "unseen_visual" and 0.0 <= out["test_turn_accuracy"] <= 1.0 and out["test_frames"] > 0
 
 
 def test_target_shift_labels_a_frame_with_later_commands(tmp_path):
@@ -596,3 +621,29 @@ def test_latency_reading_planner_is_told_its_delay_and_trains_on_random_shifts(t
         load_config(
             VLARunConfig, "configs/vla_quick.yaml", ["model.latency_input_steps=5", "train.target_shift_steps=10"]
         )
+
+
+def test_colour_synonyms_rename_the_colour_and_keep_labels(tmp_path):
+    from locomotion.config import ConfigError
+    from vla.data import PlannerData
+    from vla.train import VLARunConfig
+
+    for seed, colour in enumerate(("red", "green", "blue")):
+        fake_episode(tmp_path / "ds", "go_to", seed, instruction=f"go to the {colour} ball")
+    enc = ColourPriorEncoder(base=HashingEncoder())
+    data = PlannerData(str(tmp_path / "ds"), BinVocab(), enc, colour_variants=4)
+    idx = np.arange(len(data))
+    own = data.text_table[data.text_index[torch.as_tensor(idx)]]
+    gen = torch.Generator().manual_seed(0)
+    b = data.batch(idx, torch.device("cpu"), augment=True, gen=gen, synonym_share=0.5)
+    renamed = ~(b["text"] == own).all(1)
+    assert 0.3 < renamed.float().mean() < 0.7 and not b["swapped"].any()
+    # a renamed frame names a colour of nearly the same RGB (the appended features), never a held-out one
+    assert (b["text"][renamed, -3:] - own[renamed, -3:]).abs().max() < 0.4 and (b["text"][renamed, -1] == 1).all()
+    assert torch.equal(b["targets"], data.targets)
+    assert not enc.variants("go to the red ball", 50, exclude=("orange",)) == []
+    assert all("orang" not in v for v in enc.variants("go to the red ball", 50, exclude=("orang",)))
+    with pytest.raises(ValueError, match="colour_variants"):
+        PlannerData(str(tmp_path / "ds"), BinVocab(), enc).batch(idx, torch.device("cpu"), augment=True, synonym_share=0.5)
+    with pytest.raises(ConfigError, match="minilm\\+colour"):
+        load_config(VLARunConfig, "configs/vla_quick.yaml", ["train.colour_synonyms=0.5"])

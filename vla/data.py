@@ -12,6 +12,8 @@ import torch
 
 from locomotion.constants import CONTROL_HZ
 from tasks.dataset import ChunkDataset
+from tasks.vocab import UNSEEN_COLORS
+from vla.text import with_variants
 
 
 class PlannerData:
@@ -25,11 +27,15 @@ class PlannerData:
         splits: list[str] | None = ("seen",),
         extra: tuple[tuple[str, list[str] | None], ...] = (),
         target_shift: int = 0,
+        colour_variants: int = 0,
     ) -> None:
         """`extra`: more (root, episodes) sources merged in, e.g. a DART-style dataset.
 
         `target_shift` > 0 labels the frame at step s with the commands from s + shift on:
         under a latency of `shift` control steps that is when its answer is executed.
+        `colour_variants` > 0 (a `ColourPriorEncoder`): also embed up to that many copies of
+        each instruction with its colour name replaced by one of nearly the same colour (never
+        a held-out colour of `tasks.vocab.UNSEEN_COLORS`), for `batch(synonym_share=...)`.
         """
         if target_shift < 0:
             raise ValueError(f"target_shift must be >= 0, got {target_shift}")
@@ -57,7 +63,10 @@ class PlannerData:
         self.targets = torch.cat([t for _, t in parts])
         texts = [ep.meta["instruction"] for ep in self.ds.episodes]
         unique = sorted(set(texts))
-        table = text_encoder.encode(unique)
+        if colour_variants > 0:
+            table, self._synonyms = with_variants(text_encoder, unique, colour_variants, exclude=UNSEEN_COLORS)
+        else:
+            table, self._synonyms = text_encoder.encode(unique), None
         lookup = {t: i for i, t in enumerate(unique)}
         self.text_table = table
         self.text_index = torch.tensor([lookup[texts[int(e)]] for e in self.ds.index[:, 0]])
@@ -116,6 +125,20 @@ class PlannerData:
                 out[rows] = others[torch.randint(len(others), (len(rows),), generator=gen)]
         return out
 
+    def colour_synonyms(self, text_index: torch.Tensor, share: float, gen: torch.Generator | None = None):
+        """Give a `share` of the frames a variant of their instruction that names the same
+        colour differently (labels unchanged; needs `colour_variants` > 0)."""
+        if share <= 0:
+            return text_index
+        if self._synonyms is None:
+            raise ValueError("synonym_share > 0 needs PlannerData(colour_variants > 0)")
+        out = text_index.clone()
+        for j in torch.nonzero(torch.rand(len(out), generator=gen) < share)[:, 0].tolist():
+            options = self._synonyms[int(out[j])] if int(out[j]) < len(self._synonyms) else ()
+            if len(options):
+                out[j] = options[int(torch.randint(len(options), (1,), generator=gen))]
+        return out
+
     def shifted(self, idx: np.ndarray, shifts: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
         """(chunks [B, N, 12], target ids [B, T]) of samples `idx`, each labelled `shifts` steps on."""
         rows = self.ds.index[np.asarray(idx)]
@@ -133,19 +156,24 @@ class PlannerData:
         swap_tasks: list[str] | None = None,
         shift_share: float = 0.0,
         shift_max: int = 0,
+        synonym_share: float = 0.0,
     ) -> dict[str, torch.Tensor]:
         """A training batch; with `augment`, jittered images, (`swap_share`) swapped
-        instructions (on the frames of `swap_tasks`, None = every task) and (`shift_share`)
-        frames labelled a random 0..`shift_max` steps on instead of `target_shift`.
+        instructions (on the frames of `swap_tasks`, None = every task), (`shift_share`)
+        frames labelled a random 0..`shift_max` steps on instead of `target_shift` and
+        (`synonym_share`) colour names replaced by others of the same colour.
         "latency" is each frame's label shift: what a latency-reading planner is told."""
         images = self.images(idx)
         i = torch.as_tensor(idx)
         text_index = self.text_index[i]
         targets, chunks = self.targets[i], self.chunks[i]
         latency = torch.full((len(idx),), self.target_shift, dtype=torch.long)
+        swapped = torch.zeros(len(idx), dtype=torch.bool)
         if augment:
             images = augment_images(images, gen)
             text_index = self.swap_instructions(text_index, swap_share, gen, swap_tasks)
+            swapped = text_index != self.text_index[i]
+            text_index = self.colour_synonyms(text_index, synonym_share, gen)
             if shift_share > 0:
                 rows = torch.nonzero(torch.rand(len(idx), generator=gen) < shift_share)[:, 0]
                 if len(rows):
@@ -155,7 +183,7 @@ class PlannerData:
         return {
             "images": images.to(device),
             "text": self.text_table[text_index].to(device),
-            "swapped": text_index != self.text_index[i],
+            "swapped": swapped,
             "proprio": self.proprio[i].to(device),
             "targets": targets.to(device),
             "chunks": chunks,

@@ -18,6 +18,7 @@ from torch import nn
 from transformers import DynamicCache, LlamaConfig, LlamaModel
 
 from locomotion.commands import COMMAND_DIM
+from vla.text import ENCODERS
 
 VARIANTS = ("quart", "quart-online-1", "quart-online-5", "quart-online-10")
 VELOCITY_DIMS = 4  # proprio = [base velocity (3), yaw rate, roll, pitch, height, foot contacts (4), command (12)]
@@ -32,8 +33,8 @@ class VLAConfig:
     mlp: int = 768
     image_size: int = 64
     image_tokens_side: int = 4  # image becomes side x side tokens
-    text_encoder: str = "minilm"
-    text_dim: int = 384
+    text_encoder: str = "minilm"  # vla.text.ENCODERS; "minilm+colour" adds the named colour's RGB
+    text_dim: int = 384  # the encoder's output size (388 for "minilm+colour")
     proprio_dim: int = 23
     # False hides the executed command (the last 12 proprio entries) from the planner: it
     # can then not copy the command it is already executing and has to read the image.
@@ -78,6 +79,13 @@ class VLAConfig:
             raise ValueError("backbone_grid: false needs image_summary: true (the backbone reads only the summary)")
         if self.latency_input_steps < 0:
             raise ValueError(f"latency_input_steps must be >= 0, got {self.latency_input_steps}")
+        if self.text_encoder not in ENCODERS:
+            raise ValueError(f"unknown text_encoder {self.text_encoder!r}; choose from {sorted(ENCODERS)}")
+        if ENCODERS[self.text_encoder].dim != self.text_dim:
+            raise ValueError(
+                f"text_dim {self.text_dim} does not match text_encoder {self.text_encoder!r} "
+                f"(dim {ENCODERS[self.text_encoder].dim})"
+            )
         if self.image_pool not in ("avg", "max"):
             raise ValueError(f"image_pool must be 'avg' or 'max', got {self.image_pool!r}")
 

@@ -38,6 +38,8 @@ from vla.model import VLAConfig
 from vla.planner import build, save_planner
 from vla.text import make_text_encoder
 
+COLOUR_VARIANTS = 8  # colour-name variants embedded per instruction with train.colour_synonyms
+
 
 @dataclass
 class VLATrainCfg(RunCfg):
@@ -94,6 +96,12 @@ class VLATrainCfg(RunCfg):
     # outlier step; the average's validation MAE falls steadily (BENCHMARKS.md, "A weight
     # average"). 0 = off.
     ema_decay: float = 0.0
+    # Share of the training frames (pre-training and main loop) whose instruction names its
+    # colour with another name of nearly the same colour ("scarlet" for red; never a held-out
+    # colour), labels unchanged. Needs model.text_encoder "minilm+colour": the planner then
+    # has to read the colour from the appended RGB, not from the word, and the RGB is what
+    # carries over to the colour names of unseen_visual (BENCHMARKS.md, "A colour prior"). 0 = off.
+    colour_synonyms: float = 0.0
 
     def __post_init__(self) -> None:
         from tasks import TASKS
@@ -111,6 +119,8 @@ class VLATrainCfg(RunCfg):
             raise ValueError(f"train.random_shift_share must be in [0, 1], got {self.random_shift_share}")
         if not 0.0 <= self.instruction_swap < 1.0:
             raise ValueError(f"train.instruction_swap must be in [0, 1), got {self.instruction_swap}")
+        if not 0.0 <= self.colour_synonyms < 1.0:
+            raise ValueError(f"train.colour_synonyms must be in [0, 1), got {self.colour_synonyms}")
         if not 0.0 <= self.ema_decay < 1.0:
             raise ValueError(f"train.ema_decay must be in [0, 1), got {self.ema_decay}")
         if self.start_seconds <= 0:
@@ -132,6 +142,8 @@ class VLARunConfig:
             raise ValueError(
                 "train.turn_weight / turn_pretrain_steps > 0 need model.image_summary: true (the turn head reads it)"
             )
+        if self.train.colour_synonyms > 0 and self.model.text_encoder != "minilm+colour":
+            raise ValueError("train.colour_synonyms > 0 needs model.text_encoder: minilm+colour (it reads the RGB)")
         told = self.model.latency_input_steps
         if self.train.random_shift_share > 0 and not told:
             raise ValueError("train.random_shift_share > 0 needs model.latency_input_steps > 0 (to tell the shift)")
@@ -237,7 +249,9 @@ def pretrain_turn(
     gen = torch.Generator().manual_seed(tc.seed * 1000 + rank + 7)
     rng = np.random.default_rng(tc.seed * 1000 + rank + 7)
     for k in tqdm(range(tc.turn_pretrain_steps), desc="turn pre-training", disable=rank != 0):
-        b = data.batch(rng.choice(pool, tc.batch_size), device, augment=tc.augment, gen=gen)
+        b = data.batch(
+            rng.choice(pool, tc.batch_size), device, augment=tc.augment, gen=gen, synonym_share=tc.colour_synonyms
+        )
         logits = model.turn_logits(model.prefix(b["images"], b["text"], b["proprio"], b["latency"]))
         loss = turn_loss(logits, b["chunks"].to(device), tc.turn_min_rate)
         opt.zero_grad(set_to_none=True)
@@ -272,7 +286,8 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
     only = tc.tasks or None
     # the same roots, tasks and label shift for both; `extra` holds (root, train, val) episodes
     load = partial(PlannerData, tc.data, vocab, text, tasks=only, target_shift=tc.target_shift_steps)
-    train_data = load(episodes=train_eps, extra=tuple((r, t) for r, t, _ in extra))
+    variants = COLOUR_VARIANTS if tc.colour_synonyms > 0 else 0
+    train_data = load(episodes=train_eps, extra=tuple((r, t) for r, t, _ in extra), colour_variants=variants)
     val_data = load(episodes=val_eps, extra=tuple((r, v) for r, _, v in extra if v)) if val_eps else train_data
     # a planner told its latency is also scored told "none" (labels unshifted): logged, not selected on
     val_now = None
@@ -314,6 +329,7 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
     bar = tqdm(total=tc.steps, initial=step, desc=cfg.model.variant, disable=rank != 0)
     swap = {"swap_share": tc.instruction_swap, "swap_tasks": tc.instruction_swap_tasks}  # instruction swapping
     swap.update(shift_share=tc.random_shift_share, shift_max=cfg.model.latency_input_steps)  # random label shifts
+    swap.update(synonym_share=tc.colour_synonyms)  # colour names varied
     while step < tc.steps:
         if elapsed0 + time.time() - t0 > tc.max_minutes * 60:
             if rank == 0:
