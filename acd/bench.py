@@ -5,7 +5,8 @@
 For each chunk length: reconstruction metrics (see `acd.metrics` for exact definitions;
 normalised units), exact-match rate of the discrete dims (gait offsets, terminate),
 `codebook_usage` (fraction of codes used per codebook on the held-out windows),
-`tokens_per_chunk`, `tokens_per_command`, and encode/decode throughput. The held-out
+`tokens_per_chunk`, `tokens_per_command`, encode/decode throughput, and `per_task` (the
+MAE, overall and per dimension, on each task's windows). The held-out
 episodes are the ones the tokenizer's own training run set aside (same seeded split).
 """
 
@@ -27,20 +28,29 @@ from locomotion import commands as cmds
 
 
 def heldout_windows(
-    data: str, chunk_len: int, seed: int = 0, val_fraction: float = 0.15, synthetic: int = 0
-) -> np.ndarray:
+    data: str, chunk_len: int, seed: int = 0, val_fraction: float = 0.15, synthetic: int = 0, with_tasks: bool = False
+):
+    """The held-out episodes' windows (normalised); with `with_tasks`, also each window's task
+    (from the episode's path `episodes/<task>/...`; "synthetic" for synthetic episodes)."""
     root = Path(data)
-    if (root / "manifest.jsonl").exists():
-        episodes, _ = dataset_episodes(root)
+    if (root / "manifest.jsonl").exists() or (root / "episodes").exists():  # what ChunkDataset reads
+        episodes, paths = dataset_episodes(root)
+        tasks = [Path(p).parts[1] for p in paths]
     elif synthetic:
         episodes = synthetic_episodes(synthetic, seed=seed)
+        tasks = ["synthetic"] * len(episodes)
     else:
         raise FileNotFoundError(f"no dataset at {root} (python -m tasks.collect)")
     _, va = split_episodes(len(episodes), val_fraction, seed)
-    return windows([episodes[i] for i in va], chunk_len)
+    x = windows([episodes[i] for i in va], chunk_len)
+    if not with_tasks:
+        return x
+    # windows() yields one window per command of each episode (stride 1), in episode order
+    return x, np.concatenate([np.full(len(episodes[i]), tasks[i]) for i in va]) if len(va) else np.array([])
 
 
-def bench_one(tok, x_norm: np.ndarray, repeats: int = 3) -> dict:
+def bench_one(tok, x_norm: np.ndarray, repeats: int = 3, tasks: np.ndarray | None = None) -> dict:
+    """Metrics of one tokenizer on windows `x_norm`; `tasks` (one per window) adds the MAE per task."""
     phys = torch.tensor(cmds.denormalize(x_norm), dtype=torch.float32)
     tokens = tok.encode(phys)
     rec = tok.decode(tokens)
@@ -57,8 +67,18 @@ def bench_one(tok, x_norm: np.ndarray, repeats: int = 3) -> dict:
     for _ in range(repeats):
         tok.decode(tokens)
     dec = repeats * len(phys) / (time.perf_counter() - t0)
-    per_dim_mae = np.abs(x_norm - rec_norm).mean(axis=(0, 1))
+    err = np.abs(x_norm - rec_norm)
+    per_dim_mae = err.mean(axis=(0, 1))
+    by_task = {}
+    if tasks is not None:
+        for t in sorted(set(tasks.tolist())):
+            e = err[tasks == t]
+            by_task[t] = {
+                "mae": float(e.mean()),
+                "mae_per_dim": dict(zip(cmds.COMMAND_NAMES, e.mean(axis=(0, 1)).round(5).tolist(), strict=True)),
+            }
     return {
+        **({"per_task": by_task} if by_task else {}),
         **m,
         "discrete_exact": exact,
         "codebook_usage": float(usage.mean()),
@@ -117,8 +137,8 @@ def main(argv: list[str] | None = None) -> None:
     for n in [int(c) for c in args.chunks.split(",")]:
         source = Path(args.tokenizer_dir) / f"acd_chunk{n}.pt" if args.tokenizer_dir else n
         tok = load_tokenizer(source)
-        xs[n] = heldout_windows(args.data, n)
-        results[n] = bench_one(tok, xs[n])
+        xs[n], tasks = heldout_windows(args.data, n, with_tasks=True)
+        results[n] = bench_one(tok, xs[n], tasks=tasks)
     plot(results, xs, args.plot)
     out = {f"chunk{n}": {k: v for k, v in r.items() if not k.startswith("_")} for n, r in results.items()}
     out["plot"] = str(args.plot)

@@ -140,3 +140,21 @@ def test_shipped_tokenizer_matches_its_config(chunk):
     tok = load_tokenizer(chunk)
     assert asdict(tok.cfg) == asdict(cfg.model)
     assert tok.tokens_per_chunk == cfg.model.tokens_per_chunk
+
+
+def test_bench_splits_the_error_by_task(tmp_path):
+    from acd.bench import bench_one, heldout_windows
+    from tests.test_dataset import fake_episode
+
+    for seed in range(4):
+        fake_episode(tmp_path, "crawl", seed, steps=30)
+        fake_episode(tmp_path, "go_to", 10 + seed, steps=50)
+    x, tasks = heldout_windows(str(tmp_path), 5, val_fraction=0.5, with_tasks=True)
+    assert len(tasks) == len(x) and set(tasks.tolist()) <= {"crawl", "go_to"}
+    assert torch.equal(torch.as_tensor(x), torch.as_tensor(heldout_windows(str(tmp_path), 5, val_fraction=0.5)))
+    tok = ACDTokenizer(ACDModel(ACDConfig(chunk_len=5, latent_steps=1, dim=16, hidden=16, codebook_size=8)))
+    out = bench_one(tok, x, repeats=1, tasks=tasks)
+    counts = {t: int((tasks == t).sum()) for t in out["per_task"]}
+    weighted = sum(out["per_task"][t]["mae"] * counts[t] for t in counts) / len(x)
+    assert abs(weighted - float(np.abs(x - out["_rec"]).mean())) < 1e-6  # the per-task MAEs add up
+    assert set(out["per_task"][next(iter(counts))]["mae_per_dim"]) == set(cmds.COMMAND_NAMES)

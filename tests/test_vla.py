@@ -641,9 +641,10 @@ def test_colour_synonyms_rename_the_colour_and_keep_labels(tmp_path):
     # a renamed frame names a colour of nearly the same RGB (the appended features), never a held-out one
     assert (b["text"][renamed, -3:] - own[renamed, -3:]).abs().max() < 0.4 and (b["text"][renamed, -1] == 1).all()
     assert torch.equal(b["targets"], data.targets)
-    assert not enc.variants("go to the red ball", 50, exclude=("orange",)) == []
+    assert enc.variants("go to the red ball", 50, exclude=("orange",))
     assert all("orang" not in v for v in enc.variants("go to the red ball", 50, exclude=("orang",)))
+    plain = PlannerData(str(tmp_path / "ds"), BinVocab(), enc)
     with pytest.raises(ValueError, match="colour_variants"):
-        PlannerData(str(tmp_path / "ds"), BinVocab(), enc).batch(idx, torch.device("cpu"), augment=True, synonym_share=0.5)
+        plain.batch(idx, torch.device("cpu"), augment=True, synonym_share=0.5)
     with pytest.raises(ConfigError, match="minilm\\+colour"):
         load_config(VLARunConfig, "configs/vla_quick.yaml", ["train.colour_synonyms=0.5"])
