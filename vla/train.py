@@ -99,8 +99,9 @@ class VLATrainCfg(RunCfg):
     # Share of the training frames (pre-training and main loop) whose instruction names its
     # colour with another name of nearly the same colour ("scarlet" for red; never a held-out
     # colour), labels unchanged. Needs model.text_encoder "minilm+colour": the planner then
-    # has to read the colour from the appended RGB, not from the word, and the RGB is what
-    # carries over to the colour names of unseen_visual (BENCHMARKS.md, "A colour prior"). 0 = off.
+    # has to read the colour from the appended RGB, not from the word; the RGB is what can carry
+    # over to unseen_visual's colour names (it did for the first turn, not for whole episodes:
+    # BENCHMARKS.md, "A colour prior"). 0 = off.
     colour_synonyms: float = 0.0
 
     def __post_init__(self) -> None:
