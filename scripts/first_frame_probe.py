@@ -72,7 +72,7 @@ class TurnProbe(nn.Module):
 def main(argv: list[str] | None = None) -> dict:
     from tasks.vocab import UNSEEN_COLORS
     from vla.data import augment_images
-    from vla.text import make_text_encoder, with_variants
+    from vla.text import COLOUR_VARIANTS, draw_variants, make_text_encoder, with_variants
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenes", type=int, default=400, help="scenes per task")
@@ -108,15 +108,15 @@ def main(argv: list[str] | None = None) -> dict:
                 frames[k] += v
         unique = sorted(set(frames["instruction"]))
         index = torch.tensor([unique.index(t) for t in frames["instruction"]])
-        if variants:
-            table, rows = with_variants(text_encoder, unique, variants, exclude=UNSEEN_COLORS)
-            synonyms = [rows[int(i)] for i in index]  # per frame, its instruction's variant rows
+        if variants:  # synonyms: per unique instruction, its variants' rows in the table
+            table, synonyms = with_variants(text_encoder, unique, variants, exclude=UNSEEN_COLORS)
         else:
             table, synonyms = text_encoder.encode(unique), None
         wz = torch.tensor(frames["wz"])
         return torch.from_numpy(np.stack(frames["image"])), (table, index, synonyms), wz, np.array(frames["task"])
 
-    images, (table, index, synonyms), wz, tasks = render("seen", 200000, args.scenes, 8 * (args.colour_synonyms > 0))
+    variants = COLOUR_VARIANTS if args.colour_synonyms > 0 else 0
+    images, (table, index, synonyms), wz, tasks = render("seen", 200000, args.scenes, variants)
     text = table[index]
     test = render(args.test_split, 300000, args.test_scenes) if args.test_split else None
     render_s = time.time() - t0
@@ -131,12 +131,7 @@ def main(argv: list[str] | None = None) -> dict:
     gen = torch.Generator().manual_seed(0)
     for _ in range(args.steps):
         b = train[torch.randint(len(train), (64,), generator=gen)]
-        rows = index[b].clone()
-        if synonyms is not None:
-            for j in torch.nonzero(torch.rand(len(b), generator=gen) < args.colour_synonyms)[:, 0].tolist():
-                options = synonyms[int(b[j])]
-                if len(options):
-                    rows[j] = options[torch.randint(len(options), (1,), generator=gen)]
+        rows = index[b] if synonyms is None else draw_variants(index[b], synonyms, args.colour_synonyms, gen)
         logits = probe(augment_images(images[b], gen, shift=max(1, args.size // 32)), table[rows])
         loss = nn.functional.binary_cross_entropy_with_logits(logits, left[b])
         opt.zero_grad()

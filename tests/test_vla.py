@@ -478,6 +478,7 @@ def test_first_frame_probe_script_runs(capsys):
     assert 0.0 <= out["val_turn_accuracy"] <= 1.0 and out["train_frames"] > 0
     assert set(out["val_turn_accuracy_per_task"]) <= set(probe.GROUNDED_TASKS)
     args = ["--scenes", "3", "--steps", "2", "--workers", "1", "--film", "--json", "--text-encoder", "minilm+colour"]
+    args += ["--colour-synonyms", "0.5"]
     out = probe.main([*args, "--test-split", "unseen_visual", "--test-scenes", "3"])
     assert out["test_split"] == "unseen_visual" and 0.0 <= out["test_turn_accuracy"] <= 1.0 and out["test_frames"] > 0
 

@@ -13,7 +13,7 @@ import torch
 from locomotion.constants import CONTROL_HZ
 from tasks.dataset import ChunkDataset
 from tasks.vocab import UNSEEN_COLORS
-from vla.text import with_variants
+from vla.text import draw_variants, with_variants
 
 
 class PlannerData:
@@ -132,12 +132,7 @@ class PlannerData:
             return text_index
         if self._synonyms is None:
             raise ValueError("synonym_share > 0 needs PlannerData(colour_variants > 0)")
-        out = text_index.clone()
-        for j in torch.nonzero(torch.rand(len(out), generator=gen) < share)[:, 0].tolist():
-            options = self._synonyms[int(out[j])] if int(out[j]) < len(self._synonyms) else ()
-            if len(options):
-                out[j] = options[int(torch.randint(len(options), (1,), generator=gen))]
-        return out
+        return draw_variants(text_index, self._synonyms, share, gen)
 
     def shifted(self, idx: np.ndarray, shifts: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
         """(chunks [B, N, 12], target ids [B, T]) of samples `idx`, each labelled `shifts` steps on."""

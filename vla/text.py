@@ -109,15 +109,20 @@ class ColourPriorEncoder:
         self.lexicon = colour_lexicon()
         self._extra: dict[str, torch.Tensor] = {}  # per string, like MiniLMEncoder
 
-    def colour_of(self, text: str) -> tuple[float, float, float] | None:
-        """The sRGB of the first colour name in `text` (a two-word name wins over one word)."""
+    def colour_name(self, text: str) -> str | None:
+        """The first colour name in `text` (a two-word name wins over one word), or None."""
         words = re.findall(r"[a-z]+", text.lower())
         for i, word in enumerate(words):
             if i + 1 < len(words) and f"{word} {words[i + 1]}" in self.lexicon:
-                return self.lexicon[f"{word} {words[i + 1]}"]
+                return f"{word} {words[i + 1]}"
             if word in self.lexicon:
-                return self.lexicon[word]
+                return word
         return None
+
+    def colour_of(self, text: str) -> tuple[float, float, float] | None:
+        """The sRGB of the first colour name in `text`, or None."""
+        name = self.colour_name(text)
+        return None if name is None else self.lexicon[name]
 
     def variants(self, text: str, k: int, exclude: tuple[str, ...] = (), radius: float = 0.2) -> list[str]:
         """Up to `k` copies of `text` with its colour name replaced by another name of nearly
@@ -126,14 +131,8 @@ class ColourPriorEncoder:
         per colour the planner can read the colour off the word and ignore the RGB; with
         "scarlet" and "cherry red" for red it has to read the RGB, which is what carries over
         to a name it never saw."""
-        words = re.findall(r"[a-z]+", text.lower())
-        name = None
-        for i, word in enumerate(words):
-            two = f"{word} {words[i + 1]}" if i + 1 < len(words) else ""
-            name = two if two in self.lexicon else word if word in self.lexicon else None
-            if name is not None:
-                break
-        if name is None or name not in text:
+        name = self.colour_name(text)
+        if name is None or name not in text:  # (a name written in capitals is left alone)
             return []
         rgb = np.array(self.lexicon[name])
         near = sorted(
@@ -161,6 +160,9 @@ class ColourPriorEncoder:
 ENCODERS = {"minilm": MiniLMEncoder, "hashing": HashingEncoder, "minilm+colour": ColourPriorEncoder}
 
 
+COLOUR_VARIANTS = 8  # colour-name variants embedded per instruction for colour synonyms (train, probe)
+
+
 def with_variants(
     encoder: TextEncoder, texts: list[str], k: int, exclude: tuple[str, ...] = ()
 ) -> tuple[torch.Tensor, list[torch.Tensor]]:
@@ -175,6 +177,19 @@ def with_variants(
         rows.append(torch.arange(len(texts) + len(extra), len(texts) + len(extra) + len(v)))
         extra += v
     return encoder.encode(list(texts) + extra), rows
+
+
+def draw_variants(
+    index: torch.Tensor, rows: list[torch.Tensor], share: float, gen: torch.Generator | None = None
+) -> torch.Tensor:
+    """Replace a `share` of the text rows `index` by one of their variants' rows (`rows`, as
+    `with_variants` gives them); a text without variants keeps its own row."""
+    out = index.clone()
+    for j in torch.nonzero(torch.rand(len(out), generator=gen) < share)[:, 0].tolist():
+        options = rows[int(out[j])]
+        if len(options):
+            out[j] = options[int(torch.randint(len(options), (1,), generator=gen))]
+    return out
 
 
 def make_text_encoder(name: str, device: str = "cpu") -> TextEncoder:

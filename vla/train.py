@@ -36,9 +36,7 @@ from tasks.dataset import load_manifest
 from vla.data import PlannerData
 from vla.model import VLAConfig
 from vla.planner import build, save_planner
-from vla.text import make_text_encoder
-
-COLOUR_VARIANTS = 8  # colour-name variants embedded per instruction with train.colour_synonyms
+from vla.text import COLOUR_VARIANTS, make_text_encoder
 
 
 @dataclass
