@@ -1,7 +1,8 @@
 """Diagnostic: can the planner's image encoder learn the first turn of an episode at all?
 
     python scripts/first_frame_probe.py --scenes 400 --steps 2000 [--film] [--size 64] [--json]
-        [--text-encoder minilm+colour [--colour-synonyms 0.5]] [--test-split unseen_visual --test-scenes 100]
+        [--text-encoder minilm+colour [--colour-synonyms 0.5] [--colour-match]]
+        [--test-split unseen_visual --test-scenes 100]
 
 Renders the first egocentric frame of `--scenes` fresh scenes per task (seeds 200000+,
 seen split, both cores), labels each with the sign of the scripted expert's first yaw-rate
@@ -56,11 +57,11 @@ def render_first_frames(job: tuple[str, list[int], int, str]) -> dict[str, list]
 
 
 class TurnProbe(nn.Module):
-    def __init__(self, film: bool, text_dim: int, hidden: int = 256) -> None:
+    def __init__(self, film: bool, text_dim: int, hidden: int = 256, colour_match: bool = False) -> None:
         super().__init__()
         from vla.model import ImageEncoder
 
-        self.image = ImageEncoder(hidden, 4, film_dim=text_dim if film else 0)
+        self.image = ImageEncoder(hidden, 4, film_dim=text_dim if film else 0, colour_match=colour_match)
         self.text = nn.Linear(text_dim, hidden)
         self.head = nn.Sequential(nn.Linear(hidden * 17, hidden), nn.GELU(), nn.Linear(hidden, 1))
 
@@ -83,11 +84,16 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument(
         "--colour-synonyms", type=float, default=0.0, help="share of training frames with a colour-name variant"
     )
+    ap.add_argument(
+        "--colour-match", action="store_true", help="add the named colour's match map (needs minilm+colour)"
+    )
     ap.add_argument("--test-split", default=None, help="also score first frames of this split")
     ap.add_argument("--test-scenes", type=int, default=100, help="scenes per task of --test-split")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
+    if args.colour_match and args.text_encoder != "minilm+colour":
+        ap.error("--colour-match needs --text-encoder minilm+colour")
     torch.manual_seed(0)
     t0 = time.time()
     text_encoder = make_text_encoder(args.text_encoder)
@@ -126,7 +132,7 @@ def main(argv: list[str] | None = None) -> dict:
     val, train = perm[:n_val], perm[n_val:]
     train = train[turning[train]]
     val = val[turning[val]]
-    probe = TurnProbe(args.film, text_encoder.dim)
+    probe = TurnProbe(args.film, text_encoder.dim, colour_match=args.colour_match)
     opt = torch.optim.AdamW(probe.parameters(), 3e-4, weight_decay=0.05)
     gen = torch.Generator().manual_seed(0)
     for _ in range(args.steps):
@@ -148,6 +154,7 @@ def main(argv: list[str] | None = None) -> dict:
         "film": args.film,
         "text_encoder": args.text_encoder,
         "colour_synonyms": args.colour_synonyms,
+        "colour_match": args.colour_match,
         "size": args.size,
         "render_s": render_s,
         "wall_s": time.time() - t0,

@@ -394,8 +394,9 @@ def test_image_summary_token_and_turn_head():
         flipped = model.prefix(images.flip(2), text, proprio)  # the mirrored scene
         assert not torch.allclose(model.turn_logits(prefix), model.turn_logits(flipped))
         targets = vocab.encode(torch.zeros(3, 10, cmds.COMMAND_DIM) + torch.tensor(cmds.COMMAND_NOMINAL))
-        logits, turn = model(images, text, proprio, targets, turn=True)
-        assert logits.shape == (3, vocab.tokens_per_query, vocab.vocab_size) and turn.shape == (3,)
+        logits, heads = model(images, text, proprio, targets, aux=True)
+        assert logits.shape == (3, vocab.tokens_per_query, vocab.vocab_size) and heads["turn"].shape == (3,)
+        assert "stop" not in heads  # no stop head configured
         allowed = [vocab.allowed_range(p) for p in range(vocab.tokens_per_query)]
         assert model.generate(images, text, proprio, allowed).shape == (3, vocab.tokens_per_query)
     with pytest.raises(ValueError, match="image_summary"):
@@ -478,9 +479,10 @@ def test_first_frame_probe_script_runs(capsys):
     assert 0.0 <= out["val_turn_accuracy"] <= 1.0 and out["train_frames"] > 0
     assert set(out["val_turn_accuracy_per_task"]) <= set(probe.GROUNDED_TASKS)
     args = ["--scenes", "3", "--steps", "2", "--workers", "1", "--film", "--json", "--text-encoder", "minilm+colour"]
-    args += ["--colour-synonyms", "0.5"]
+    args += ["--colour-synonyms", "0.5", "--colour-match"]
     out = probe.main([*args, "--test-split", "unseen_visual", "--test-scenes", "3"])
-    assert out["test_split"] == "unseen_visual" and 0.0 <= out["test_turn_accuracy"] <= 1.0 and out["test_frames"] > 0
+    assert out["colour_match"] and out["test_split"] == "unseen_visual" and out["test_frames"] > 0
+    assert 0.0 <= out["test_turn_accuracy"] <= 1.0
 
 
 def test_target_shift_labels_a_frame_with_later_commands(tmp_path):
@@ -649,3 +651,85 @@ def test_colour_synonyms_rename_the_colour_and_keep_labels(tmp_path):
         plain.batch(idx, torch.device("cpu"), augment=True, synonym_share=0.5)
     with pytest.raises(ConfigError, match="minilm\\+colour"):
         load_config(VLARunConfig, "configs/vla_quick.yaml", ["train.colour_synonyms=0.5"])
+
+
+def test_stop_labels_and_flags():
+    """The stop label is the first flagged step (N where none is); a step is flagged where the
+    episode has ended by then with probability > 1/2."""
+    from vla.model import stop_classes, stop_flags
+
+    chunks = torch.zeros(3, 5, cmds.COMMAND_DIM)
+    chunks[0, 2:, cmds.IDX["terminate"]] = 1.0
+    chunks[1, 4:, cmds.IDX["terminate"]] = 1.0
+    assert stop_classes(chunks).tolist() == [2, 4, 5]
+    logits = torch.log(torch.tensor([[0.1, 0.2, 0.3, 0.2, 0.1, 0.1], [0.0, 0.0, 0.0, 0.0, 0.0, 1.0]]) + 1e-9)
+    assert stop_flags(logits).tolist() == [[False, False, True, True, True], [False] * 5]
+    # the flags of a one-hot distribution reproduce its chunk
+    one_hot = torch.nn.functional.one_hot(stop_classes(chunks), 6).float() * 50
+    assert torch.equal(stop_flags(one_hot), chunks[..., -1] > 0.5)
+
+
+def test_stop_head_decides_the_decoded_terminate_flag(tmp_path):
+    """With model.stop_head the planner's terminate flags come from the head (tokens unchanged,
+    no extra tokens), for an ACD chunk and for quart's single step; it trains and validates."""
+    from locomotion.config import ConfigError
+    from vla.planner import answer
+    from vla.train import VLARunConfig, train
+
+    torch.manual_seed(0)
+    images = torch.randint(0, 255, (2, 64, 64, 3), dtype=torch.uint8)
+    text, proprio = torch.randn(2, 384), torch.randn(2, 23)
+    for vocab, variant in ((tiny_acd_vocab(10, 2), "quart-online-10"), (BinVocab(), "quart")):
+        cfg = VLAConfig(variant=variant, stop_head=True, **TINY)
+        model = VLAModel(cfg, vocab.vocab_size, vocab.tokens_per_query, vocab.commands_per_query).eval()
+        n = vocab.commands_per_query
+        allowed = [vocab.allowed_range(p) for p in range(vocab.tokens_per_query)]
+        plain = model.generate(images, text, proprio, allowed)
+        for end, expected in ((0, [1.0] * n), (n, [0.0] * n)):  # the head sure the episode ends now / not
+            with torch.no_grad():
+                model.stop_head.weight.zero_()
+                model.stop_head.bias.copy_(torch.nn.functional.one_hot(torch.tensor(end), n + 1) * 20.0)
+            ids, commands = answer(model, vocab, images, text, proprio, allowed)
+            assert torch.equal(ids, plain) and commands.shape == (2, n, cmds.COMMAND_DIM)
+            assert commands[..., cmds.IDX["terminate"]].tolist() == [expected] * 2
+            # every other dimension is the tokens' decoding
+            assert torch.equal(commands[..., :-1], vocab.decode(ids)[..., :-1])
+    with pytest.raises(ValueError, match="stop_head"):
+        VLAModel(VLAConfig(**TINY), 10, 2).generate(images, text, proprio, [(0, 5)], return_stop=True)
+    make_fake_dataset(tmp_path / "ds")
+    over = [f"train.data={tmp_path / 'ds'}", f"train.log_root={tmp_path}", "train.steps=4", "model.stop_head=true"]
+    run = train(load_config(VLARunConfig, "configs/vla_quick.yaml", over))
+    planner = load_planner(run / "planner.pt")
+    assert planner.model.cfg.stop_head and "terminate" in planner.info["val"]["command_mae_per_dim"]
+    commands, info = planner.act_raw(np.zeros((64, 64, 3), np.uint8), "go to the red ball", np.zeros(23))
+    assert commands[:, cmds.IDX["terminate"]].tolist() in ([0.0], [1.0]) and info["tokens"] == 12
+    with pytest.raises(ConfigError, match="stop_weight"):
+        load_config(VLARunConfig, "configs/vla_quick.yaml", [*over, "train.stop_weight=0"])
+
+
+def test_colour_match_map_finds_the_named_colour_in_any_light():
+    """The map lights up where the image shows the named colour (a shaded side too), not on
+    other colours or the grey floor, and is zero where no colour is named; the image encoder
+    takes it as a 4th channel and the config asks for the colour prior."""
+    from tasks.vocab import COLORS
+    from vla.model import ImageEncoder, colour_match_map
+
+    image = torch.full((2, 64, 64, 3), 110, dtype=torch.uint8)  # grey floor
+    pink, purple = (torch.tensor(COLORS[c][:3]) * 255 for c in ("pink", "purple"))
+    image[:, 10:20, 10:20] = pink.to(torch.uint8)
+    image[:, 10:20, 20:30] = (0.5 * pink).to(torch.uint8)  # the same colour in shade
+    image[:, 40:50, 40:50] = purple.to(torch.uint8)
+    lexicon_pink = torch.tensor([1.0, 0.506, 0.753])  # the xkcd survey's "pink", not the rendered one
+    m = colour_match_map(image, lexicon_pink.expand(2, 3), torch.tensor([1.0, 0.0]))
+    assert m[0, 10:20, 10:30].min() > 0.7  # lit and shaded pink
+    assert m[0, 40:50, 40:50].max() < 0.05 and m[0, 30:40].max() < 0.05  # purple, floor
+    assert m[1].abs().max() == 0  # no colour named
+    enc = ImageEncoder(32, 4, colour_match=True)
+    assert enc.convs[0].in_channels == 4
+    text = torch.cat([torch.zeros(2, 384), 2 * lexicon_pink.expand(2, 3) - 1, torch.ones(2, 1)], dim=1)
+    assert enc(image, text).shape == (2, 16, 32)
+    with pytest.raises(ValueError, match="instruction embedding"):
+        enc(image)
+    with pytest.raises(ValueError, match="minilm\\+colour"):
+        VLAConfig(colour_match=True)
+    VLAConfig(colour_match=True, text_encoder="minilm+colour", text_dim=388)

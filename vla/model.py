@@ -17,7 +17,7 @@ import torch
 from torch import nn
 from transformers import DynamicCache, LlamaConfig, LlamaModel
 
-from locomotion.commands import COMMAND_DIM
+from locomotion.commands import COMMAND_DIM, IDX
 from vla.text import ENCODERS
 
 VARIANTS = ("quart", "quart-online-1", "quart-online-5", "quart-online-10")
@@ -66,6 +66,19 @@ class VLAConfig:
     # latency: with none it acts on the present, under fuyu-8b 0.2 s ahead (BENCHMARKS.md,
     # "Telling the planner its latency"). 0 = off (a fixed shift is baked into the labels).
     latency_input_steps: int = 0
+    # A classification head on the BOS position's output (free: it is computed before the
+    # first action token) that says at which step of the answer's chunk the episode ends
+    # (or that it does not); the decoded chunk's terminate flag is taken from it instead of
+    # the action tokens. Why: the stop signal is one rare event whose timing the ACD codes
+    # carried badly (terminate was quart-online-10's largest validation error, BENCHMARKS.md,
+    # "A stop head"). Trained with train.stop_weight; works for every variant.
+    stop_head: bool = False
+    # One more image channel: where the image shows the colour the instruction names
+    # (`colour_match_map`; needs text_encoder "minilm+colour", which carries that colour's RGB).
+    # Why: trained on four colours, the image encoder learns four colour filters and is lost on
+    # a colour it never saw; the map is computed the same way for every colour, so "go where
+    # the map lights up" carries over to unseen_visual's colours (BENCHMARKS.md, "A colour map").
+    colour_match: bool = False
     dropout: float = 0.0
 
     def __post_init__(self) -> None:
@@ -86,12 +99,32 @@ class VLAConfig:
                 f"text_dim {self.text_dim} does not match text_encoder {self.text_encoder!r} "
                 f"(dim {ENCODERS[self.text_encoder].dim})"
             )
+        if self.colour_match and self.text_encoder != "minilm+colour":
+            raise ValueError("colour_match: true needs text_encoder: minilm+colour (it reads the named colour's RGB)")
         if self.image_pool not in ("avg", "max"):
             raise ValueError(f"image_pool must be 'avg' or 'max', got {self.image_pool!r}")
 
     @property
     def prefix_len(self) -> int:
         return 2 + self.image_tokens_side**2 * int(self.backbone_grid) + int(self.image_summary)
+
+
+COLOUR_MATCH_SIGMA = 0.15  # width of the colour match in brightness-free RGB (below)
+COLOUR_MATCH_DARK = 0.2  # pixels darker than this (max channel) fade out of the match: no colour
+
+
+def colour_match_map(images: torch.Tensor, rgb: torch.Tensor, named: torch.Tensor) -> torch.Tensor:
+    """uint8 [B, H, W, 3], named colours [B, 3] in [0, 1], flags [B] -> [B, H, W] in [0, 1]:
+    how close each pixel's colour is to the named one, brightness divided out (each RGB over
+    its largest channel: shading scales a surface's RGB, this ratio stays), a Gaussian of
+    width COLOUR_MATCH_SIGMA; zero where the instruction names no colour."""
+    x = images.float() / 255.0
+    value = x.amax(dim=-1, keepdim=True)
+    pixel = x / value.clamp(min=1e-3)
+    target = rgb / rgb.amax(dim=-1, keepdim=True).clamp(min=1e-3)
+    d2 = (pixel - target[:, None, None, :]).square().sum(-1)
+    light = (value[..., 0] / COLOUR_MATCH_DARK).clamp(max=1.0)
+    return torch.exp(-d2 / (2 * COLOUR_MATCH_SIGMA**2)) * light * named[:, None, None]
 
 
 class ImageEncoder(nn.Module):
@@ -106,12 +139,15 @@ class ImageEncoder(nn.Module):
     per-pixel filter instead.
     """
 
-    def __init__(self, hidden: int, side: int, film_dim: int = 0, pool: str = "avg") -> None:
+    def __init__(
+        self, hidden: int, side: int, film_dim: int = 0, pool: str = "avg", colour_match: bool = False
+    ) -> None:
         super().__init__()
         chans = (32, 64, 128)
+        self.colour_match = colour_match  # a 4th input channel; the text's last 4 entries are [r, g, b, flag]
         self.convs = nn.ModuleList(
             [
-                nn.Conv2d(3, chans[0], 5, stride=2, padding=2),
+                nn.Conv2d(3 + int(colour_match), chans[0], 5, stride=2, padding=2),
                 nn.Conv2d(chans[0], chans[1], 3, stride=2, padding=1),
                 nn.Conv2d(chans[1], chans[2], 3, stride=2, padding=1),
             ]
@@ -127,6 +163,11 @@ class ImageEncoder(nn.Module):
 
     def forward(self, images: torch.Tensor, text: torch.Tensor | None = None) -> torch.Tensor:
         x = images.permute(0, 3, 1, 2).float() / 127.5 - 1.0
+        if self.colour_match:
+            if text is None:
+                raise ValueError("this image encoder matches the named colour: pass the instruction embedding")
+            match = colour_match_map(images, (text[:, -4:-1] + 1.0) / 2.0, text[:, -1])
+            x = torch.cat([x, 2.0 * match[:, None] - 1.0], dim=1)
         for k, conv in enumerate(self.convs):
             x = conv(x)
             if self.film is not None:
@@ -139,15 +180,20 @@ class ImageEncoder(nn.Module):
 
 
 class VLAModel(nn.Module):
-    def __init__(self, cfg: VLAConfig, vocab_size: int, tokens_per_query: int) -> None:
+    def __init__(self, cfg: VLAConfig, vocab_size: int, tokens_per_query: int, commands_per_query: int = 1) -> None:
         super().__init__()
         self.cfg = cfg
         self.vocab_size = vocab_size
         self.tokens_per_query = tokens_per_query
+        self.commands_per_query = commands_per_query
         self.bos_id = vocab_size
         h = cfg.hidden
         self.image = ImageEncoder(
-            h, cfg.image_tokens_side, film_dim=cfg.text_dim if cfg.film else 0, pool=cfg.image_pool
+            h,
+            cfg.image_tokens_side,
+            film_dim=cfg.text_dim if cfg.film else 0,
+            pool=cfg.image_pool,
+            colour_match=cfg.colour_match,
         )
         self.text_proj = nn.Sequential(nn.Linear(cfg.text_dim, h), nn.GELU(), nn.Linear(h, h))
         if cfg.image_summary:
@@ -184,6 +230,8 @@ class VLAModel(nn.Module):
         self.backbone = LlamaModel(llama)
         self.backbone.embed_tokens = None  # we always pass inputs_embeds
         self.head = nn.Linear(h, vocab_size)
+        if cfg.stop_head:  # class k < N: the episode ends at the chunk's step k; class N: not in this chunk
+            self.stop_head = nn.Linear(h, commands_per_query + 1)
 
     def prefix(
         self,
@@ -218,23 +266,42 @@ class VLAModel(nn.Module):
         pos = torch.arange(start, start + ids.shape[1], device=ids.device)
         return self.action_embed(ids) + self.answer_pos(pos)[None]
 
-    def forward(self, images, text_emb, proprio, targets: torch.Tensor, turn: bool = False, latency=None):
-        """Teacher forcing: logits [B, T, V] predicting `targets` [B, T] (and, with `turn`,
-        the auxiliary left-turn logits [B])."""
+    def forward(self, images, text_emb, proprio, targets: torch.Tensor, aux: bool = False, latency=None):
+        """Teacher forcing: logits [B, T, V] predicting `targets` [B, T]; with `aux`, also a dict
+        of the auxiliary heads' logits: "turn" [B] (image_summary), "stop" [B, N + 1] (stop_head)."""
         b = targets.shape[0]
         bos = torch.full((b, 1), self.bos_id, dtype=torch.long, device=targets.device)
         answer_in = torch.cat([bos, targets[:, :-1]], dim=1)
         prefix = self.prefix(images, text_emb, proprio, latency)
         x = torch.cat([prefix, self.embed_answer(answer_in, 0)], dim=1)
         hidden = self.backbone(inputs_embeds=x, use_cache=False).last_hidden_state
-        logits = self.head(hidden[:, -targets.shape[1] :])
-        return (logits, self.turn_logits(prefix)) if turn else logits
+        answer = hidden[:, -targets.shape[1] :]  # answer[:, 0] is the BOS position's output
+        logits = self.head(answer)
+        if not aux:
+            return logits
+        heads = {}
+        if self.cfg.image_summary:
+            heads["turn"] = self.turn_logits(prefix)
+        if self.cfg.stop_head:
+            heads["stop"] = self.stop_head(answer[:, 0])
+        return logits, heads
 
     @torch.no_grad()
     def generate(
-        self, images, text_emb, proprio, allowed: list[tuple[int, int]], timings: dict | None = None, latency=None
-    ) -> torch.Tensor:
-        """Greedy constrained decoding with the KV cache: position p only picks ids in allowed[p]."""
+        self,
+        images,
+        text_emb,
+        proprio,
+        allowed: list[tuple[int, int]],
+        timings: dict | None = None,
+        latency=None,
+        return_stop: bool = False,
+    ):
+        """Greedy constrained decoding with the KV cache: position p only picks ids in allowed[p].
+
+        Returns the ids [B, T]; with `return_stop` (needs stop_head) also the stop flags [B, N]."""
+        if return_stop and not self.cfg.stop_head:
+            raise ValueError("return_stop needs model.stop_head: true")
         import time
 
         b = images.shape[0]
@@ -244,6 +311,7 @@ class VLAModel(nn.Module):
         bos = torch.full((b, 1), self.bos_id, dtype=torch.long, device=dev)
         x = torch.cat([self.prefix(images, text_emb, proprio, latency), self.embed_answer(bos, 0)], dim=1)
         hidden = self.backbone(inputs_embeds=x, cache=cache, use_cache=True).last_hidden_state[:, -1]
+        stop = stop_flags(self.stop_head(hidden)) if return_stop else None
         t1 = time.perf_counter()
         out = torch.empty((b, len(allowed)), dtype=torch.long, device=dev)
         for p, (lo, hi) in enumerate(allowed):
@@ -255,4 +323,20 @@ class VLAModel(nn.Module):
         if timings is not None:
             timings["prefill_s"] = t1 - t0
             timings["decode_s"] = time.perf_counter() - t1
-        return out
+        return (out, stop) if return_stop else out
+
+
+def stop_classes(chunks: torch.Tensor) -> torch.Tensor:
+    """[B, N, 12] physical chunks -> [B] stop-head labels: the first step whose terminate flag
+    is set, or N where none is (a flag stays set to the chunk's end: past the episode's last
+    step a chunk repeats it)."""
+    flags = chunks[..., IDX["terminate"]] > 0.5
+    return torch.where(flags.any(1), flags.float().argmax(1), flags.shape[1])
+
+
+def stop_flags(logits: torch.Tensor) -> torch.Tensor:
+    """[B, N + 1] stop-head logits -> [B, N] terminate flags: step j is flagged where the
+    episode has ended by j with probability > 1/2. Per step that is the median of the flag,
+    the choice with the least expected absolute error (the metric the planners are scored on)."""
+    p = torch.softmax(logits.float(), dim=-1)
+    return p[:, :-1].cumsum(dim=1) > 0.5

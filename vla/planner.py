@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from locomotion.commands import IDX
 from locomotion.config import ConfigError, from_dict
 from locomotion.constants import CONTROL_HZ
 from locomotion.io import load_checked
@@ -24,6 +25,7 @@ from vla.text import make_text_encoder
 
 VLA_FORMAT = "quart-vla-v1"
 ASSETS = Path(__file__).parent / "assets"
+TERMINATE = IDX["terminate"]
 
 
 class PlannerError(RuntimeError):
@@ -36,7 +38,21 @@ def shipped_path(variant: str) -> Path:
 
 def build(cfg: VLAConfig, tokenizer_source=None):
     vocab = make_vocab(cfg.variant, tokenizer_source)
-    return VLAModel(cfg, vocab.vocab_size, vocab.tokens_per_query), vocab
+    return VLAModel(cfg, vocab.vocab_size, vocab.tokens_per_query, vocab.commands_per_query), vocab
+
+
+def answer(
+    model: VLAModel, vocab, images, text, proprio, allowed, latency=None, timings: dict | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """One decoded answer per frame: (token ids [B, T], commands [B, N, 12] physical units).
+    With a stop head the commands' terminate flag is the head's, not the tokens'."""
+    if not model.cfg.stop_head:
+        ids = model.generate(images, text, proprio, allowed, timings, latency=latency)
+        return ids, vocab.decode(ids.cpu())
+    ids, stop = model.generate(images, text, proprio, allowed, timings, latency=latency, return_stop=True)
+    commands = vocab.decode(ids.cpu())
+    commands[..., TERMINATE] = stop.cpu().to(commands.dtype)
+    return ids, commands
 
 
 def save_planner(path: Path, model: VLAModel, info: dict | None = None, half: bool = True, vocab=None) -> None:
@@ -106,8 +122,8 @@ class Planner:
         prop = torch.as_tensor(np.asarray(proprio, dtype=np.float32), device=self.device)[None]
         timings: dict[str, float] = {}
         latency = self._latency_input()
-        ids = self.model.generate(img, text, prop, self.allowed, timings, latency=latency)
-        commands = self.vocab.decode(ids.cpu())[0].numpy().astype(np.float64)
+        ids, decoded = answer(self.model, self.vocab, img, text, prop, self.allowed, latency, timings)
+        commands = decoded[0].numpy().astype(np.float64)
         info = {
             "tokens": int(ids.shape[1]),
             "wall_time_s": time.perf_counter() - t0,

@@ -34,8 +34,8 @@ from locomotion.config import RunCfg
 from locomotion.io import atomic_torch_save, training_cli
 from tasks.dataset import load_manifest
 from vla.data import PlannerData
-from vla.model import VLAConfig
-from vla.planner import build, save_planner
+from vla.model import VLAConfig, stop_classes
+from vla.planner import answer, build, save_planner
 from vla.text import COLOUR_VARIANTS, make_text_encoder
 
 
@@ -101,6 +101,9 @@ class VLATrainCfg(RunCfg):
     # over to unseen_visual's colour names (it did for the first turn, not for whole episodes:
     # BENCHMARKS.md, "A colour prior"). 0 = off.
     colour_synonyms: float = 0.0
+    # weight of the stop head's cross-entropy (model.stop_head): at which step of the label
+    # chunk the episode ends, or that it does not
+    stop_weight: float = 1.0
 
     def __post_init__(self) -> None:
         from tasks import TASKS
@@ -120,6 +123,8 @@ class VLATrainCfg(RunCfg):
             raise ValueError(f"train.instruction_swap must be in [0, 1), got {self.instruction_swap}")
         if not 0.0 <= self.colour_synonyms < 1.0:
             raise ValueError(f"train.colour_synonyms must be in [0, 1), got {self.colour_synonyms}")
+        if self.stop_weight < 0:
+            raise ValueError(f"train.stop_weight must be >= 0, got {self.stop_weight}")
         if not 0.0 <= self.ema_decay < 1.0:
             raise ValueError(f"train.ema_decay must be in [0, 1), got {self.ema_decay}")
         if self.start_seconds <= 0:
@@ -143,6 +148,8 @@ class VLARunConfig:
             )
         if self.train.colour_synonyms > 0 and self.model.text_encoder != "minilm+colour":
             raise ValueError("train.colour_synonyms > 0 needs model.text_encoder: minilm+colour (it reads the RGB)")
+        if self.model.stop_head and self.train.stop_weight == 0:
+            raise ValueError("model.stop_head: true needs train.stop_weight > 0 (the head is trained by it alone)")
         told = self.model.latency_input_steps
         if self.train.random_shift_share > 0 and not told:
             raise ValueError("train.random_shift_share > 0 needs model.latency_input_steps > 0 (to tell the shift)")
@@ -171,8 +178,7 @@ def evaluate(model, data: PlannerData, vocab, device, max_samples: int = 1024) -
         losses.append(torch.nn.functional.cross_entropy(logits.flatten(0, 1), b["targets"].flatten()).item())
         correct += int((logits.argmax(-1) == b["targets"]).sum())
         total += b["targets"].numel()
-        ids = model.generate(b["images"], b["text"], b["proprio"], allowed, latency=b["latency"])
-        decoded = vocab.decode(ids.cpu())
+        _, decoded = answer(model, vocab, b["images"], b["text"], b["proprio"], allowed, b["latency"])
         err = np.abs(cmds.normalize(decoded.numpy()) - cmds.normalize(b["chunks"].numpy()))
         maes.append(err.mean())
         first.append(err[:, 0].mean())
@@ -207,8 +213,7 @@ def start_turn_agreement(model, data: PlannerData, vocab, device, allowed, min_r
     hits = []
     for s in range(0, len(idx), 128):
         b = data.batch(idx[s : s + 128], device)
-        ids = model.generate(b["images"], b["text"], b["proprio"], allowed, latency=b["latency"])
-        decoded = vocab.decode(ids.cpu())
+        _, decoded = answer(model, vocab, b["images"], b["text"], b["proprio"], allowed, b["latency"])
         hits.append((mean_yaw_rate(decoded).sign() == mean_yaw_rate(b["chunks"]).sign()).numpy())
     return {"start_turn_agreement": float(np.concatenate(hits).mean()), "start_turn_frames": float(len(idx))}
 
@@ -338,15 +343,15 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
             g["lr"] = lr_at(step, tc)
         idx = sample_batch(rng, len(train_data), tc.batch_size, starts, tc.start_share)
         b = train_data.batch(idx, device, augment=tc.augment, gen=gen, **swap)
-        if tc.turn_weight > 0:
-            logits, turn = net(b["images"], b["text"], b["proprio"], b["targets"], turn=True, latency=b["latency"])
-        else:
-            logits = net(b["images"], b["text"], b["proprio"], b["targets"], latency=b["latency"])
+        logits, heads = net(b["images"], b["text"], b["proprio"], b["targets"], aux=True, latency=b["latency"])
         loss = torch.nn.functional.cross_entropy(logits.flatten(0, 1), b["targets"].flatten())
         if tc.turn_weight > 0:
             keep = ~b["swapped"].to(device)
-            loss_turn = turn_loss(turn, b["chunks"].to(device), tc.turn_min_rate, keep)
+            loss_turn = turn_loss(heads["turn"], b["chunks"].to(device), tc.turn_min_rate, keep)
             loss = loss + tc.turn_weight * loss_turn
+        if cfg.model.stop_head:
+            loss_stop = torch.nn.functional.cross_entropy(heads["stop"], stop_classes(b["chunks"]).to(device))
+            loss = loss + tc.stop_weight * loss_stop
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -362,6 +367,8 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
             writer.add_scalar("train/lr", opt.param_groups[0]["lr"], step)
             if tc.turn_weight > 0:
                 writer.add_scalar("train/turn_loss", loss_turn.item(), step)
+            if cfg.model.stop_head:
+                writer.add_scalar("train/stop_loss", loss_stop.item(), step)
             bar.set_postfix(loss=f"{loss.item():.3f}", acc=f"{acc:.2f}")
         if step % tc.eval_every == 0 or step == tc.steps:
             if rank == 0:
