@@ -31,6 +31,12 @@
 # Since the eleventh session (2026-12-16) it trains 13000 steps instead of 8000 (41.6 min in all
 # on 2 cores, within the 45-min budget): validation MAE told no latency 0.0160 against 0.0223
 # (quart's 0.0169), 0.91 / 0.89 / 0.60 under fuyu-8b (BENCHMARKS.md, "Training longer").
+# Since the fourteenth session (2026-12-16) it is trained on a fresh run of configs/acd_chunk10.yaml
+# (the shipped acd_chunk10.pt: MAE 0.0042 against 0.0049), with a stop head (model.stop_head: the
+# decoded terminate flags come from a head on the BOS output, not the tokens: terminate error
+# 0.041 -> 0.026), the colour prior with colour synonyms (model.text_encoder: minilm+colour,
+# train.colour_synonyms: 0.5) and the colour map (model.colour_match: a 4th image channel showing
+# where the image has the named colour): BENCHMARKS.md, "A stop head" and "A colour map".
 # quart (configs/vla_quart.yaml) uses the same recipe with 11000 steps since the twelfth
 # session (as many as its 45 minutes hold); quart-online-1 still that of 2026-12-14; quart-online-5 that of the fifth session.
 model:
@@ -38,13 +44,16 @@ model:
   hidden: 256
   layers: 4
   heads: 4
-  text_encoder: minilm
+  text_encoder: minilm+colour
+  text_dim: 388
   proprio_command: false
   proprio_velocity: false
   film: true
   image_summary: true
   backbone_grid: false
   latency_input_steps: 20
+  stop_head: true
+  colour_match: true
 train:
   data: data/quard
   extra_data: [data/quard_dart]
@@ -57,6 +66,7 @@ train:
   target_shift_steps: 10
   random_shift_share: 0.5
   ema_decay: 0.999
+  colour_synonyms: 0.5
   steps: 13000
   batch_size: 64
   eval_every: 500

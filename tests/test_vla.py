@@ -372,7 +372,9 @@ def test_start_turn_agreement_scores_the_first_turn(tmp_path):
     allowed = [vocab.allowed_range(p) for p in range(vocab.tokens_per_query)]
 
     class AlwaysLeft:
-        def generate(self, images, text, proprio, allowed, latency=None):
+        cfg = VLAConfig(variant="quart")
+
+        def generate(self, images, text, proprio, allowed, timings=None, latency=None):
             left = torch.tensor(cmds.make_command("trot", wz=0.8), dtype=torch.float32)
             return vocab.encode(left.expand(images.shape[0], 1, -1))
 
