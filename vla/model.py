@@ -18,7 +18,7 @@ from torch import nn
 from transformers import DynamicCache, LlamaConfig, LlamaModel
 
 from locomotion.commands import COMMAND_DIM, IDX
-from vla.text import ENCODERS
+from vla.text import ENCODERS, named_colour
 
 VARIANTS = ("quart", "quart-online-1", "quart-online-5", "quart-online-10")
 VELOCITY_DIMS = 4  # proprio = [base velocity (3), yaw rate, roll, pitch, height, foot contacts (4), command (12)]
@@ -144,7 +144,7 @@ class ImageEncoder(nn.Module):
     ) -> None:
         super().__init__()
         chans = (32, 64, 128)
-        self.colour_match = colour_match  # a 4th input channel; the text's last 4 entries are [r, g, b, flag]
+        self.colour_match = colour_match  # a 4th input channel from the text's named colour (vla.text)
         self.convs = nn.ModuleList(
             [
                 nn.Conv2d(3 + int(colour_match), chans[0], 5, stride=2, padding=2),
@@ -166,7 +166,7 @@ class ImageEncoder(nn.Module):
         if self.colour_match:
             if text is None:
                 raise ValueError("this image encoder matches the named colour: pass the instruction embedding")
-            match = colour_match_map(images, (text[:, -4:-1] + 1.0) / 2.0, text[:, -1])
+            match = colour_match_map(images, *named_colour(text))
             # channels-last: PyTorch's CPU conv has a fast path for 3 input channels only; a
             # 4-channel input otherwise takes the slow one (training step 1.6 times longer)
             x = torch.cat([x, 2.0 * match[:, None] - 1.0], dim=1).contiguous(memory_format=torch.channels_last)

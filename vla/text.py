@@ -157,6 +157,12 @@ class ColourPriorEncoder:
         return torch.cat([self.base.encode(texts), extra], dim=1)
 
 
+def named_colour(embedding: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """A `ColourPriorEncoder` embedding [B, dim] -> (named colour's sRGB [B, 3] in [0, 1], flag [B]):
+    the inverse of its last four entries, for the model parts that read them."""
+    return (embedding[:, -4:-1] + 1.0) / 2.0, embedding[:, -1]
+
+
 ENCODERS = {"minilm": MiniLMEncoder, "hashing": HashingEncoder, "minilm+colour": ColourPriorEncoder}
 
 
