@@ -36,6 +36,11 @@ def test_int_is_accepted_as_float_and_lists_are_checked():
     assert cfg.inner.b == [1.0, 2.5]
     with pytest.raises(ConfigError):
         from_dict(Outer, {"inner": {"b": ["a"]}})
+    # YAML 1.1 reads 1e-4 (no dot) as a string: a float field still takes it, a str field keeps it
+    cfg = from_dict(Outer, apply_overrides({}, ["inner.b=[1e-4, -2E3]", "name=1e-4"]))
+    assert cfg.inner.b == [1e-4, -2000.0] and cfg.name == "1e-4"
+    with pytest.raises(ConfigError, match="expected a number"):
+        from_dict(Outer, {"inner": {"b": ["1e"]}})
 
 
 def test_overrides_parse_yaml_values():

@@ -194,6 +194,36 @@ def test_weight_average_is_what_is_validated_exported_and_resumed(tmp_path):
         load_config(VLARunConfig, "configs/vla_quick.yaml", [*over, "train.ema_decay=1.0"])
 
 
+def test_bf16_training_keeps_float32_weights_and_the_budget_counts_the_whole_run(tmp_path, capsys):
+    from locomotion.config import ConfigError
+    from vla.train import VLARunConfig, train
+
+    make_fake_dataset(tmp_path / "ds")
+    over = [f"train.data={tmp_path / 'ds'}", f"train.log_root={tmp_path}", "train.precision=bf16"]
+    cfg = load_config(VLARunConfig, "configs/vla_quick.yaml", over)
+    before = {k: v.clone() for k, v in build_quick_model(cfg).state_dict().items()}
+    run = train(cfg)
+    blob = torch.load(run / "checkpoint.pt", weights_only=True)
+    assert blob["step"] == 6 and all(v.dtype == torch.float32 for v in blob["model"].values() if v.is_floating_point())
+    assert all(torch.isfinite(v).all() for v in blob["model"].values())
+    assert any(not torch.equal(blob["model"][k], before[k]) for k in before)  # it trained
+    planner = load_planner(run / "planner.pt")
+    assert planner.info["precision"] == "bf16" and np.isfinite(planner.info["val"]["command_mae"])
+    with pytest.raises(ConfigError, match="precision"):
+        load_config(VLARunConfig, "configs/vla_quick.yaml", [*over, "train.precision=fp8"])
+    # max_minutes counts from the start (data loading, pre-training): a spent budget takes no step
+    spent = [f"train.data={tmp_path / 'ds'}", f"train.log_root={tmp_path}", "train.experiment=spent"]
+    run = train(load_config(VLARunConfig, "configs/vla_quick.yaml", [*spent, "train.max_minutes=1e-9"]))
+    assert "time budget reached" in capsys.readouterr().out and not (run / "checkpoint.pt").exists()
+
+
+def build_quick_model(cfg):
+    from vla.planner import build
+
+    torch.manual_seed(cfg.train.seed)
+    return build(cfg.model)[0]
+
+
 def test_ddp_two_cpu_processes(tmp_path):
     make_fake_dataset(tmp_path / "ds")
     env = {**os.environ, "OMP_NUM_THREADS": "1"}

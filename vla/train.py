@@ -38,12 +38,21 @@ from vla.model import VLAConfig, stop_classes
 from vla.planner import answer, build, save_planner
 from vla.text import COLOUR_VARIANTS, make_text_encoder
 
+PRECISIONS = ("fp32", "bf16")
+
+
+def autocast(device: torch.device, precision: str):
+    """The training forward pass's precision context (`train.precision`); a no-op for fp32."""
+    return torch.autocast(device.type, dtype=torch.bfloat16, enabled=precision == "bf16")
+
 
 @dataclass
 class VLATrainCfg(RunCfg):
     experiment: str = "vla_quart-online-10"
     extra_data: list[str] = field(default_factory=list)
     tasks: list[str] = field(default_factory=list)  # train on these tasks only (empty = all)
+    # the whole run's wall-clock budget, data loading and turn pre-training included: the main
+    # loop stops when it is spent (checkpoint kept, best step exported)
     max_minutes: float = 45.0
     steps: int = 3000
     batch_size: int = 64
@@ -104,6 +113,11 @@ class VLATrainCfg(RunCfg):
     # weight of the stop head's cross-entropy (model.stop_head): at which step of the label
     # chunk the episode ends, or that it does not
     stop_weight: float = 1.0
+    # "bf16": the training forward passes run under bfloat16 autocast (weights, optimiser,
+    # weight average and validation stay float32). Why: on a CPU with AMX / AVX512-BF16 (this
+    # project's 2-core machine) a step takes about 0.7 of the float32 time, and on a GPU it is
+    # the usual mixed precision; on an older CPU without bf16 units it is slower: keep "fp32".
+    precision: str = "fp32"
 
     def __post_init__(self) -> None:
         from tasks import TASKS
@@ -125,6 +139,8 @@ class VLATrainCfg(RunCfg):
             raise ValueError(f"train.colour_synonyms must be in [0, 1), got {self.colour_synonyms}")
         if self.stop_weight < 0:
             raise ValueError(f"train.stop_weight must be >= 0, got {self.stop_weight}")
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"train.precision must be one of {PRECISIONS}, got {self.precision!r}")
         if not 0.0 <= self.ema_decay < 1.0:
             raise ValueError(f"train.ema_decay must be in [0, 1), got {self.ema_decay}")
         if self.start_seconds <= 0:
@@ -256,8 +272,9 @@ def pretrain_turn(
         b = data.batch(
             rng.choice(pool, tc.batch_size), device, augment=tc.augment, gen=gen, synonym_share=tc.colour_synonyms
         )
-        logits = model.turn_logits(model.prefix(b["images"], b["text"], b["proprio"], b["latency"]))
-        loss = turn_loss(logits, b["chunks"].to(device), tc.turn_min_rate)
+        with autocast(device, tc.precision):
+            logits = model.turn_logits(model.prefix(b["images"], b["text"], b["proprio"], b["latency"]))
+        loss = turn_loss(logits.float(), b["chunks"].to(device), tc.turn_min_rate)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -274,6 +291,7 @@ def lr_at(step: int, cfg: VLATrainCfg) -> float:
 
 def train(cfg: VLARunConfig, resume: bool = False) -> Path:
     tc = cfg.train
+    t0 = time.time()  # max_minutes counts from here
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
     if world > 1 and not dist.is_initialized():
@@ -329,7 +347,6 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
     net = torch.nn.parallel.DistributedDataParallel(model, find_unused_parameters=unused) if world > 1 else model
     gen = torch.Generator().manual_seed(tc.seed * 1000 + rank + step)
     rng = np.random.default_rng(tc.seed * 1000 + rank + step)
-    t0 = time.time()
     bar = tqdm(total=tc.steps, initial=step, desc=cfg.model.variant, disable=rank != 0)
     swap = {"swap_share": tc.instruction_swap, "swap_tasks": tc.instruction_swap_tasks}  # instruction swapping
     swap.update(shift_share=tc.random_shift_share, shift_max=cfg.model.latency_input_steps)  # random label shifts
@@ -343,7 +360,9 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
             g["lr"] = lr_at(step, tc)
         idx = sample_batch(rng, len(train_data), tc.batch_size, starts, tc.start_share)
         b = train_data.batch(idx, device, augment=tc.augment, gen=gen, **swap)
-        logits, heads = net(b["images"], b["text"], b["proprio"], b["targets"], aux=True, latency=b["latency"])
+        with autocast(device, tc.precision):
+            logits, heads = net(b["images"], b["text"], b["proprio"], b["targets"], aux=True, latency=b["latency"])
+        logits, heads = logits.float(), {k: v.float() for k, v in heads.items()}
         loss = torch.nn.functional.cross_entropy(logits.flatten(0, 1), b["targets"].flatten())
         if tc.turn_weight > 0:
             keep = ~b["swapped"].to(device)
@@ -392,6 +411,7 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
                     "target_shift_steps": tc.target_shift_steps,
                     "random_shift_share": tc.random_shift_share,
                     "ema_decay": tc.ema_decay,
+                    "precision": tc.precision,
                     # which episodes were held out: vla.bench scores the same ones
                     "seed": tc.seed,
                     "val_fraction": tc.val_fraction,
