@@ -612,6 +612,37 @@ def test_instruction_swap_draws_another_tasks_text_only_when_augmenting(tmp_path
         load_config(VLARunConfig, "configs/vla_quick.yaml", ["train.instruction_swap_tasks=[crawl,jump]"])
 
 
+def test_hue_turn_recolours_only_the_named_tasks_and_keeps_greys(tmp_path):
+    from locomotion.config import ConfigError
+    from vla.data import PlannerData, rotate_hue
+    from vla.train import VLARunConfig
+
+    red, grey = [217, 25, 25], [128, 128, 128]
+    px = torch.tensor([[[red, grey]]], dtype=torch.uint8).repeat(3, 1, 1, 1)
+    turned = rotate_hue(px, torch.tensor([0.0, 2 * np.pi / 3, -2 * np.pi / 3]))
+    assert torch.equal(turned[0], px[0]) and (turned[:, 0, 1] == 128).all()  # no turn; greys stay
+    assert turned[1, 0, 0].tolist() == [25, 217, 25] and turned[2, 0, 0].tolist() == [25, 25, 217]  # red -> green, blue
+    for seed in range(3):
+        fake_episode(tmp_path / "ds", "go_to", seed)
+        fake_episode(tmp_path / "ds", "crawl", 10 + seed)
+    data = PlannerData(str(tmp_path / "ds"), BinVocab(), HashingEncoder())
+    for ep in data.ds.episodes:  # the fake frames are grey, which a hue turn leaves alone: colour them
+        ep.images = np.ascontiguousarray(np.broadcast_to(np.array(red, np.uint8), ep.images.shape))
+    idx = np.arange(len(data))
+    crawl = data.of_tasks(data.text_index, ["crawl"])
+    assert 0 < crawl.sum() < len(idx)
+    kw = dict(augment=True, hue_share=1.0, hue_tasks=["crawl"])
+    a = data.batch(idx, torch.device("cpu"), gen=torch.Generator().manual_seed(0), **kw)
+    b = data.batch(idx, torch.device("cpu"), gen=torch.Generator().manual_seed(0), augment=True)  # same jitter
+    changed = (a["images"] != b["images"]).flatten(1).any(1)
+    assert changed[crawl].all() and not changed[~crawl].any()  # only crawl's frames are recoloured
+    assert torch.equal(a["targets"], b["targets"]) and torch.equal(a["text"], b["text"])  # labels, texts kept
+    with pytest.raises(ConfigError, match="hue_tasks"):
+        load_config(VLARunConfig, "configs/vla_quick.yaml", ["train.hue_share=0.5"])
+    with pytest.raises(ConfigError, match="unknown task"):
+        load_config(VLARunConfig, "configs/vla_quick.yaml", ["train.hue_share=0.5", "train.hue_tasks=[jump]"])
+
+
 def test_latency_reading_planner_is_told_its_delay_and_trains_on_random_shifts(tmp_path):
     from locomotion.config import ConfigError
     from vla.data import PlannerData

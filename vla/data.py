@@ -7,6 +7,8 @@ unique string, and images stay as views into the loaded episodes.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
 
@@ -125,6 +127,11 @@ class PlannerData:
                 out[rows] = others[torch.randint(len(others), (len(rows),), generator=gen)]
         return out
 
+    def of_tasks(self, text_index: torch.Tensor, tasks: list[str]) -> torch.Tensor:
+        """[B] bool: which frames (by their instruction's index) belong to one of `tasks`."""
+        ids = torch.tensor([self.task_names.index(t) for t in tasks if t in self.task_names], dtype=torch.long)
+        return torch.isin(self.text_task[text_index], ids)
+
     def colour_synonyms(self, text_index: torch.Tensor, share: float, gen: torch.Generator | None = None):
         """Give a `share` of the frames a variant of their instruction that names the same
         colour differently (labels unchanged; needs `colour_variants` > 0)."""
@@ -152,11 +159,14 @@ class PlannerData:
         shift_share: float = 0.0,
         shift_max: int = 0,
         synonym_share: float = 0.0,
+        hue_share: float = 0.0,
+        hue_tasks: list[str] | None = None,
     ) -> dict[str, torch.Tensor]:
         """A training batch; with `augment`, jittered images, (`swap_share`) swapped
         instructions (on the frames of `swap_tasks`, None = every task), (`shift_share`)
-        frames labelled a random 0..`shift_max` steps on instead of `target_shift` and
-        (`synonym_share`) colour names replaced by others of the same colour.
+        frames labelled a random 0..`shift_max` steps on instead of `target_shift`,
+        (`synonym_share`) colour names replaced by others of the same colour and (`hue_share`
+        of the frames of `hue_tasks`) images with every colour turned by a random hue.
         "latency" is each frame's label shift: what a latency-reading planner is told."""
         images = self.images(idx)
         i = torch.as_tensor(idx)
@@ -166,6 +176,13 @@ class PlannerData:
         swapped = torch.zeros(len(idx), dtype=torch.bool)
         if augment:
             images = augment_images(images, gen)
+            if hue_share > 0:
+                of_task = self.of_tasks(text_index, hue_tasks or [])
+                rows = torch.nonzero(of_task & (torch.rand(len(idx), generator=gen) < hue_share))[:, 0]
+                if len(rows):
+                    angles = (torch.rand(len(rows), generator=gen) * 2 - 1) * math.pi
+                    images = images.clone()
+                    images[rows] = rotate_hue(images[rows], angles)
             text_index = self.swap_instructions(text_index, swap_share, gen, swap_tasks)
             swapped = text_index != self.text_index[i]
             text_index = self.colour_synonyms(text_index, synonym_share, gen)
@@ -184,6 +201,19 @@ class PlannerData:
             "chunks": chunks,
             "latency": latency.to(device),
         }
+
+
+def rotate_hue(images: torch.Tensor, angles: torch.Tensor) -> torch.Tensor:
+    """uint8 [B, H, W, 3], angles [B] (radians) -> uint8: every pixel's RGB turned by its image's
+    angle about the grey axis (Rodrigues' rotation), so greys stay grey and a red bar becomes
+    orange, purple or teal. Why: on a task whose instruction names no colour (crawl's bar) the
+    colour is a nuisance; trained on four colours, the planner missed a bar of a held-out one."""
+    k = torch.full((3,), 3**-0.5)
+    cross = torch.tensor([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    cos, sin = angles.cos()[:, None, None], angles.sin()[:, None, None]
+    turn = cos * torch.eye(3) + sin * cross + (1 - cos) * torch.outer(k, k)  # [B, 3, 3]
+    out = torch.einsum("bhwc,bdc->bhwd", images.float(), turn)
+    return out.round().clamp(0, 255).to(torch.uint8)
 
 
 def augment_images(images: torch.Tensor, gen: torch.Generator | None = None, shift: int = 4) -> torch.Tensor:

@@ -110,6 +110,12 @@ class VLATrainCfg(RunCfg):
     # over to unseen_visual's colour names (it did for the first turn, not for whole episodes:
     # BENCHMARKS.md, "A colour prior"). 0 = off.
     colour_synonyms: float = 0.0
+    # Share of the main loop's frames of `hue_tasks` whose image has every colour turned by a
+    # random hue (`vla.data.rotate_hue`; labels unchanged). Only for tasks whose instruction names
+    # no colour (crawl): there the bar's colour is a nuisance, and a planner trained on four
+    # colours touched unseen_visual's bars of held-out colours (BENCHMARKS.md, "A hue turn"). 0 = off.
+    hue_share: float = 0.0
+    hue_tasks: list[str] = field(default_factory=list)
     # weight of the stop head's cross-entropy (model.stop_head): at which step of the label
     # chunk the episode ends, or that it does not
     stop_weight: float = 1.0
@@ -137,6 +143,10 @@ class VLATrainCfg(RunCfg):
             raise ValueError(f"train.instruction_swap must be in [0, 1), got {self.instruction_swap}")
         if not 0.0 <= self.colour_synonyms < 1.0:
             raise ValueError(f"train.colour_synonyms must be in [0, 1), got {self.colour_synonyms}")
+        if not 0.0 <= self.hue_share <= 1.0:
+            raise ValueError(f"train.hue_share must be in [0, 1], got {self.hue_share}")
+        if self.hue_share > 0 and not self.hue_tasks:
+            raise ValueError("train.hue_share > 0 needs train.hue_tasks (tasks whose instruction names no colour)")
         if self.stop_weight < 0:
             raise ValueError(f"train.stop_weight must be >= 0, got {self.stop_weight}")
         if self.precision not in PRECISIONS:
@@ -145,10 +155,11 @@ class VLATrainCfg(RunCfg):
             raise ValueError(f"train.ema_decay must be in [0, 1), got {self.ema_decay}")
         if self.start_seconds <= 0:
             raise ValueError(f"train.start_seconds must be > 0, got {self.start_seconds}")
-        unknown = [t for t in [*self.tasks, *(self.instruction_swap_tasks or [])] if t not in TASKS]
+        unknown = [t for t in [*self.tasks, *(self.instruction_swap_tasks or []), *self.hue_tasks] if t not in TASKS]
         if unknown:
             raise ValueError(
-                f"unknown task(s) {unknown} in train.tasks / train.instruction_swap_tasks; choose from {sorted(TASKS)}"
+                f"unknown task(s) {unknown} in train.tasks / train.instruction_swap_tasks / train.hue_tasks; "
+                f"choose from {sorted(TASKS)}"
             )
 
 
@@ -351,6 +362,7 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
     swap = {"swap_share": tc.instruction_swap, "swap_tasks": tc.instruction_swap_tasks}  # instruction swapping
     swap.update(shift_share=tc.random_shift_share, shift_max=cfg.model.latency_input_steps)  # random label shifts
     swap.update(synonym_share=tc.colour_synonyms)  # colour names varied
+    swap.update(hue_share=tc.hue_share, hue_tasks=tc.hue_tasks)  # colours turned where none is named
     while step < tc.steps:
         if elapsed0 + time.time() - t0 > tc.max_minutes * 60:
             if rank == 0:
