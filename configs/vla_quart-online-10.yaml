@@ -37,6 +37,11 @@
 # 0.041 -> 0.026), the colour prior with colour synonyms (model.text_encoder: minilm+colour,
 # train.colour_synonyms: 0.5) and the colour map (model.colour_match: a 4th image channel showing
 # where the image has the named colour): BENCHMARKS.md, "A stop head" and "A colour map".
+# Since the fifteenth session (2026-12-16) it trains under bfloat16 autocast (train.precision: bf16,
+# float32 weights: 36.7 min in all on 2 cores, within the 45 min that now count the whole run) and
+# half of crawl's frames have their colours turned by a random hue (train.hue_share, hue_tasks:
+# crawl's bar colour is a nuisance): 0.90 / 0.89 / 0.70 under fuyu-8b (crawl unseen_visual 0.80 ->
+# 0.88); BENCHMARKS.md, "Mixed precision and a hue turn".
 # quart (configs/vla_quart.yaml) uses the same recipe with 11000 steps since the twelfth
 # session (as many as its 45 minutes hold); quart-online-1 still that of 2026-12-14; quart-online-5 that of the fifth session.
 model:
@@ -67,6 +72,9 @@ train:
   random_shift_share: 0.5
   ema_decay: 0.999
   colour_synonyms: 0.5
+  hue_share: 0.5
+  hue_tasks: [crawl]
+  precision: bf16
   steps: 13000
   batch_size: 64
   eval_every: 500

@@ -29,6 +29,10 @@
 # validation MAE told no latency 0.0148 against 0.0169 with 8000 steps, 0.68 / 0.62 / 0.42
 # under fuyu-8b against 0.61 / 0.58 / 0.37 (BENCHMARKS.md, "Training longer" and "The
 # baseline given its whole budget"), so the comparison does not rest on one side training longer.
+# Since the fifteenth session (2026-12-16), as quart-online-10: bfloat16 autocast (train.precision)
+# and the hue turn on crawl's frames (train.hue_share, hue_tasks); max_minutes now counts the whole
+# run, so on 2 cores the budget stops it near step 10250 (45 min in all): 0.67 / 0.58 / 0.40 under
+# fuyu-8b (BENCHMARKS.md, "Mixed precision and a hue turn").
 # The same recipe as configs/vla_quart-online-10.yaml; quart-online-1 still uses the recipe
 # of 2026-12-14; quart-online-5 that of the fifth session.
 model:
@@ -55,6 +59,9 @@ train:
   target_shift_steps: 25
   random_shift_share: 0.5
   ema_decay: 0.999
+  hue_share: 0.5
+  hue_tasks: [crawl]
+  precision: bf16
   steps: 11000
   batch_size: 64
   eval_every: 500
