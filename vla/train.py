@@ -41,9 +41,9 @@ from vla.text import COLOUR_VARIANTS, make_text_encoder
 PRECISIONS = ("fp32", "bf16")
 
 
-def autocast(device: torch.device, precision: str):
+def autocast(device: torch.device | str, precision: str):
     """The training forward pass's precision context (`train.precision`); a no-op for fp32."""
-    return torch.autocast(device.type, dtype=torch.bfloat16, enabled=precision == "bf16")
+    return torch.autocast(torch.device(device).type, dtype=torch.bfloat16, enabled=precision == "bf16")
 
 
 @dataclass
