@@ -113,7 +113,8 @@ class VLATrainCfg(RunCfg):
     # Share of the main loop's frames of `hue_tasks` whose image has every colour turned by a
     # random hue (`vla.data.rotate_hue`; labels unchanged). Only for tasks whose instruction names
     # no colour (crawl): there the bar's colour is a nuisance, and a planner trained on four
-    # colours touched unseen_visual's bars of held-out colours (BENCHMARKS.md, "A hue turn"). 0 = off.
+    # colours touched unseen_visual's bars of held-out colours (BENCHMARKS.md, "Mixed precision
+    # and a hue turn"). 0 = off.
     hue_share: float = 0.0
     hue_tasks: list[str] = field(default_factory=list)
     # weight of the stop head's cross-entropy (model.stop_head): at which step of the label
@@ -121,7 +122,7 @@ class VLATrainCfg(RunCfg):
     stop_weight: float = 1.0
     # "bf16": the training forward passes run under bfloat16 autocast (weights, optimiser,
     # weight average and validation stay float32). Why: on a CPU with AMX / AVX512-BF16 (this
-    # project's 2-core machine) a step takes about 0.7 of the float32 time, and on a GPU it is
+    # project's 2-core machine) a step takes 0.7-0.9 of the float32 time, and on a GPU it is
     # the usual mixed precision; on an older CPU without bf16 units it is slower: keep "fp32".
     precision: str = "fp32"
 
