@@ -181,8 +181,7 @@ class PlannerData:
                 rows = torch.nonzero(of_task & (torch.rand(len(idx), generator=gen) < hue_share))[:, 0]
                 if len(rows):
                     angles = (torch.rand(len(rows), generator=gen) * 2 - 1) * math.pi
-                    images = images.clone()
-                    images[rows] = rotate_hue(images[rows], angles)
+                    images[rows] = rotate_hue(images[rows], angles)  # augment_images made a new tensor
             text_index = self.swap_instructions(text_index, swap_share, gen, swap_tasks)
             swapped = text_index != self.text_index[i]
             text_index = self.colour_synonyms(text_index, synonym_share, gen)

@@ -122,7 +122,7 @@ class VLATrainCfg(RunCfg):
     stop_weight: float = 1.0
     # "bf16": the training forward passes run under bfloat16 autocast (weights, optimiser,
     # weight average and validation stay float32). Why: on a CPU with AMX / AVX512-BF16 (this
-    # project's 2-core machine) a step takes 0.7-0.9 of the float32 time, and on a GPU it is
+    # project's 2-core machine) a step takes 0.8-0.9 of the float32 time, and on a GPU it is
     # the usual mixed precision; on an older CPU without bf16 units it is slower: keep "fp32".
     precision: str = "fp32"
 
