@@ -194,10 +194,10 @@ class UnloadExpert(Expert):
 
 
 class GoAvoidExpert(Expert):
-    """Static obstacle: detour. Moving obstacle: wait at a stand-off until the crossing is clear."""
+    """Static obstacle: detour. Sliding bar: wait at a stand-off until the crossing is clear.
+    Rolling ball: walk on while it rests beside the path; once it rolls, stop until it has passed."""
 
     standoff = 1.0  # m before the crossing line (sliding bar)
-    ball_standoff = 1.4  # the ball's: from here the head camera sees it the whole time it is a threat
     safety = 0.25  # extra lateral clearance to the obstacle's extent when crossing
 
     def plan(self, task, priv):
@@ -210,9 +210,16 @@ class GoAvoidExpert(Expert):
         cross_x = task.layout["cross_x"]
         line_y = goal[1] * cross_x / goal[0]
         vx, vy, wz = drive_to(xy, yaw, goal, stop_dist=0.6)
-        standoff = self.ball_standoff if priv["kind"] == "rolling_ball" else self.standoff
-        if xy[0] < cross_x - standoff + 0.05 or xy[0] > cross_x + 0.5:
-            return vx, vy, wz, {}  # far from the crossing, or past it: just go
+        if xy[0] > cross_x + 0.5:
+            return vx, vy, wz, {}  # past the crossing: just go
+        if priv["kind"] == "rolling_ball":
+            if np.linalg.norm(priv["moving"][0]["vel"]) < 0.05:
+                return vx, vy, wz, {}  # a ball at rest beside the path is no threat
+            if not self.crossing_clear(task, priv, xy, cross_x, line_y):
+                return 0.0, 0.0, wz, {}  # rolling at the path: stop where we are until it has passed
+            return vx, vy, wz, {}
+        if xy[0] < cross_x - self.standoff + 0.05:
+            return vx, vy, wz, {}  # far from the crossing: just go
         if not self.crossing_clear(task, priv, xy, cross_x, line_y):
             return 0.0, 0.0, wz, {}  # hold at the stand-off line
         return CRUISE_SPEED, vy, wz, {}

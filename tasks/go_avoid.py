@@ -4,13 +4,19 @@ Obstacles: a static block near the straight line to the target, a ball that star
 rolling across the path when the robot comes near, or a bar sliding back and forth across
 it (mocap). Touching the obstacle fails; reaction time decides the moving cases.
 
-The ball waits at rest beside the path, always on the robot's left, in view of its camera,
-and rolls (0.25-0.35 m/s) once the robot comes within `trigger_dist` of its lane, timed
-to meet a robot that walks on: it has to stop short of the lane and let the ball pass.
-Why this form (since 2026-12-15, seventh session; BENCHMARKS.md, "The rolling ball in
-view, swapped instructions"): the earlier ball rolled in from 2.6-6 m to either side, out
-of the camera's 75-degree view, so the expert waited for a ball no planner could see, and
-from one frame a ball on the right could be coming or going.
+The ball waits at rest beside the path, on the robot's left, in view of its camera, and
+rolls across the path once the robot comes within `trigger_dist` of its lane; that
+distance is drawn per episode (1.0-1.4 m) and nothing in the scene shows it, so no planner
+can foresee the release: it has to see the ball move and stop in time. The ball's speed is
+timed to meet a robot that walks on. A robot at cruise speed has 0.5-1.1 s from the
+release to stop short of the ball's path: a planner whose answers arrive 0.2 s after
+its image (quart-online-10 under fuyu-8b) can; one at 0.5 s per answer, one command per
+answer (quart) mostly cannot.
+Why this form (since 2026-12-16, sixteenth session; BENCHMARKS.md, "A ball no planner can
+foresee"): the seventh session's ball was released at a fixed point ahead of a stand-off
+where the expert always stopped and waited, so "stop 1.4 m before the ball" was learnable
+from position alone and a planner 0.5 s late did as well as one 0.2 s late. Before that
+(seventh session) the ball rolled in from out of the camera's view.
 """
 
 from __future__ import annotations
@@ -24,13 +30,12 @@ from tasks.vocab import colors_for, shapes_for
 
 OBSTACLE_KINDS = ("static", "rolling_ball", "sliding_bar")
 BALL_RADIUS = 0.15
-BALL_OFFSET = (0.65, 0.8)  # m left of the path at rest: just clear of the robot's lane, in view
-BALL_SPEED = (0.25, 0.35)  # m/s once released, rolling to the right
-# released when the robot's base comes within this distance of the ball's lane: about where a
-# robot that walks on at 0.7 m/s meets the ball mid-path (+-0.15 m), at least 1.5 m (the
-# expert's stand-off for the ball is 1.4 m; from there its camera sees +-0.85 m of the lane)
+BALL_OFFSET = (0.5, 0.6)  # m left of the path at rest: clear of the robot's lane, in view until release
+BALL_TRIGGER = (1.0, 1.4)  # m from the ball's lane to the robot's base when the ball starts rolling
+# the ball's speed is timed to reach the robot's lane when a robot that walks on at this
+# speed has its base this far short of the lane (its front already in the ball's path)
 BALL_MEET_SPEED = 0.7
-BALL_TRIGGER_MIN = 1.5
+BALL_MEET_SHORT = 0.3
 BAR_HALF = (0.1, 0.5, 0.15)
 
 
@@ -49,12 +54,12 @@ class GoAvoid(Task):
         if kind == "static":
             lay["obstacle_pos"] = (cross_x, line_y + float(rng.uniform(-0.15, 0.15)))
         elif kind == "rolling_ball":
-            speed = float(rng.uniform(*BALL_SPEED))
             offset = float(rng.uniform(*BALL_OFFSET))
+            trigger = float(rng.uniform(*BALL_TRIGGER))
+            speed = offset * BALL_MEET_SPEED / (trigger - BALL_MEET_SHORT)
             lay["obstacle_pos"] = (cross_x, line_y + offset)
             lay["ball_vel"] = (0.0, -speed)
-            meet = BALL_MEET_SPEED * offset / speed + float(rng.uniform(-0.15, 0.15))
-            lay["trigger_dist"] = max(BALL_TRIGGER_MIN, meet)
+            lay["trigger_dist"] = trigger
         else:
             lay["bar_amplitude"] = 2.0
             lay["bar_period"] = float(rng.uniform(5.0, 7.0))

@@ -212,3 +212,32 @@ class ExpertPlanner:
         label = self.expert.act(task)
         self.labels.append(label)
         return self.noise(label)[None, :], {"tokens": 0, "wall_time_s": 0.0}
+
+
+class LaggedExpert:
+    """The scripted expert answering the way a learned planner of another shape would: each
+    answer costs `tokens_per_query` tokens (what a latency profile charges) and holds `chunk`
+    copies of the expert's command for the state at the query.
+
+    Why: perfect perception, no foresight. Behind a planner's latency it measures how much a
+    task punishes that latency alone, apart from what the planner learned
+    (`scripts/lagged_expert.py`; BENCHMARKS.md, "A ball no planner can foresee").
+    """
+
+    def __init__(self, tokens_per_query: int, chunk: int = 1) -> None:
+        if tokens_per_query < 0 or chunk < 1:
+            raise ValueError(f"need tokens_per_query >= 0 and chunk >= 1, got {tokens_per_query}, {chunk}")
+        from tasks.experts import make_expert
+
+        self._make = make_expert
+        self.tokens_per_query = tokens_per_query
+        self.chunk = chunk
+        self.name = f"expert-{tokens_per_query}x{chunk}"
+        self.expert = None
+
+    def reset(self, task: Task) -> None:
+        self.expert = self._make(task.name)
+
+    def act(self, obs, task):
+        command = self.expert.act(task)
+        return np.repeat(command[None], self.chunk, axis=0), {"tokens": self.tokens_per_query, "wall_time_s": 0.0}

@@ -148,7 +148,7 @@ def test_rolling_ball_waits_in_view_until_the_robot_comes_near(walker):
     assert np.abs(vel).max() < 1e-3  # at rest while the robot is far
     xy, _ = task.robot_xy_yaw()
     left = pos[1] - lay["target"]["pos"][1] * pos[0] / lay["target"]["pos"][0]
-    assert 0.6 < left < 0.85  # beside the path, on the left
+    assert 0.45 < left < 0.65  # beside the path, on the left
     assert np.degrees(np.arctan2(pos[1] - xy[1], pos[0] - xy[0])) < 75.0 / 2  # in the head camera's view
     teleport(task, lay["cross_x"] - lay["trigger_dist"] + 0.05, xy[1])
     for _ in range(3):
@@ -170,6 +170,37 @@ def test_rolling_ball_hits_a_robot_that_walks_on(walker, monkeypatch):
     monkeypatch.setitem(experts.EXPERTS, "go_avoid", WalkOn)
     blind = run_episode(make_task("go_avoid", "seen", seed=seed, walker=walker, render=False), ExpertPlanner(), seed)
     assert expert.success and blind.failure == "collision"
+
+
+def test_rolling_ball_release_cannot_be_foreseen():
+    # the release distance is drawn per episode and the ball's rest spot does not tell it
+    lays = []
+    for seed in range(100000, 100040):
+        task = make_task("go_avoid", "seen", seed, render=False)
+        task.generate(seed)
+        if task.layout["kind"] == "rolling_ball":
+            lays.append(task.layout)
+    triggers = [lay["trigger_dist"] for lay in lays]
+    assert len(lays) >= 5 and max(triggers) - min(triggers) > 0.2
+    assert all(1.0 <= t <= 1.4 for t in triggers)
+
+
+@needs_walker
+def test_rolling_ball_punishes_a_late_answer(walker):
+    """The expert itself, behind quart's latency under fuyu-8b (0.5 s, one command per answer),
+    runs into the ball; behind quart-online-10's (0.2 s, ten commands per answer) it stops in time."""
+    from tasks.latency import make_latency
+    from tasks.loop import LaggedExpert
+
+    seed, fuyu = 100001, make_latency("fuyu-8b")
+    late = run_episode(
+        make_task("go_avoid", "seen", seed, walker=walker, render=False), LaggedExpert(12, 1), seed, fuyu
+    )
+    quick = run_episode(
+        make_task("go_avoid", "seen", seed, walker=walker, render=False), LaggedExpert(4, 10), seed, fuyu
+    )
+    assert late.failure == "collision" and quick.success
+    assert late.queries < quick.queries  # 2 Hz against 5 Hz answers
 
 
 @needs_walker

@@ -1,0 +1,92 @@
+"""How much does a task punish latency alone? The scripted expert behind each planner's latency.
+
+    python scripts/lagged_expert.py --tasks go_avoid --split seen --episodes 50 --latency fuyu-8b --json
+
+For each planner shape (quart: 12 tokens, one command per answer; quart-online-10: 4
+tokens, 10 commands per answer; and no latency) the expert answers with perfect
+perception and no foresight (`tasks.loop.LaggedExpert`), so the success gap between the
+shapes is the task's, not a learned planner's. Success per task and per scene kind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from collections import Counter
+
+import numpy as np
+
+from tasks import SPLITS, TASKS, make_task
+from tasks.latency import make_latency
+from tasks.loop import LaggedExpert, run_episode
+from tasks.parallel import run_jobs
+
+SHAPES = {"quart": (12, 1), "quart-online-10": (4, 10), "none": (0, 1)}
+_W: dict = {}
+
+
+def _init(walker: str | None) -> None:
+    import torch
+
+    from locomotion import load_walker
+
+    torch.set_num_threads(1)
+    _W["walker"] = load_walker(walker)
+
+
+def _episode(job: tuple) -> dict:
+    shape, task_name, split, seed, latency = job
+    tokens, chunk = SHAPES[shape]
+    task = make_task(task_name, split, seed, walker=_W["walker"], render=False)
+    res = run_episode(
+        task, LaggedExpert(tokens, chunk), seed, latency=make_latency("none" if shape == "none" else latency)
+    )
+    out = {"shape": shape, "task": task_name, "variant": task.variant(), "success": res.success, "failure": res.failure}
+    task.close()
+    return out
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--tasks", default="go_avoid", help="comma list or 'all'")
+    parser.add_argument("--split", default="seen", choices=SPLITS)
+    parser.add_argument("--episodes", type=int, default=50)
+    parser.add_argument("--latency", default="fuyu-8b")
+    parser.add_argument("--seed", type=int, default=100000)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--walker", default=None)
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args(argv)
+    names = list(TASKS) if args.tasks == "all" else args.tasks.split(",")
+    unknown = [n for n in names if n not in TASKS]
+    if unknown:
+        raise SystemExit(f"unknown task(s) {unknown}; choose from {sorted(TASKS)}")
+    make_latency(args.latency)  # an unknown profile is an error before any simulation
+    jobs = [
+        (shape, name, args.split, seed, args.latency)
+        for shape in SHAPES
+        for name in names
+        for seed in range(args.seed, args.seed + args.episodes)
+    ]
+    t0 = time.time()
+    results = list(run_jobs(_episode, jobs, args.workers, _init, (args.walker,)))
+    out: dict = {"latency": args.latency, "split": args.split, "episodes": args.episodes}
+    for shape in SHAPES:
+        for name in names:
+            rs = [r for r in results if r["shape"] == shape and r["task"] == name]
+            kinds = sorted({r["variant"] for r in rs})
+            out.setdefault(shape, {})[name] = {
+                "success": float(np.mean([r["success"] for r in rs])),
+                "success_by_variant": {
+                    k: float(np.mean([r["success"] for r in rs if r["variant"] == k])) for k in kinds
+                },
+                "episodes_by_variant": {k: sum(r["variant"] == k for r in rs) for k in kinds},
+                "failures": dict(Counter(r["failure"] for r in rs if r["failure"])),
+            }
+    out["wall_s"] = time.time() - t0
+    print(json.dumps(out) if args.json else json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()
