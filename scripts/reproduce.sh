@@ -33,7 +33,7 @@ python -m acd.bench --json
 
 # planners on one backbone (~20-25 min each at 2 threads; quart-online-5: 2500 steps of
 # first-turn pre-training + 4000 steps on both datasets, ~20 min; quart and quart-online-10:
-# 11000 and 13000 steps under bf16 autocast within the 45-min budget, ~45 and ~37 min)
+# 11000 and 13000 steps under bf16 autocast within the 45-min budget, ~42-45 and ~34-37 min)
 for v in quart quart-online-1 quart-online-5 quart-online-10; do
   python -m vla.train --config "configs/vla_${v}.yaml"
 done
