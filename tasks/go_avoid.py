@@ -8,10 +8,11 @@ The ball waits at rest beside the path, on the robot's left, in view of its came
 rolls across the path once the robot comes within `trigger_dist` of its lane; that
 distance is drawn per episode (1.0-1.4 m) and nothing in the scene shows it, so no planner
 can foresee the release: it has to see the ball move and stop in time. The ball's speed is
-timed to meet a robot that walks on. A robot at cruise speed has 0.5-1.1 s from the
-release to stop short of the ball's path: a planner whose answers arrive 0.2 s after
-its image (quart-online-10 under fuyu-8b) can; one at 0.5 s per answer, one command per
-answer (quart) mostly cannot.
+timed to meet a robot that walks on. At cruise speed (0.7 m/s) a robot has 0.7-1.3 s from
+the release, braking included, to stop 0.5 m short of the ball's lane: the expert behind
+quart-online-10's answers under fuyu-8b (0.2 s, ten commands each) always does, behind
+quart's (0.5 s, one command each) one time in three (`scripts/lagged_expert.py`). A learned
+quart still dodges most balls: it slows down before them (BENCHMARKS.md).
 Why this form (since 2026-12-16, sixteenth session; BENCHMARKS.md, "A ball no planner can
 foresee"): the seventh session's ball was released at a fixed point ahead of a stand-off
 where the expert always stopped and waited, so "stop 1.4 m before the ball" was learnable

@@ -173,7 +173,7 @@ def test_rolling_ball_hits_a_robot_that_walks_on(walker, monkeypatch):
 
 
 def test_rolling_ball_release_cannot_be_foreseen():
-    # the release distance is drawn per episode and the ball's rest spot does not tell it
+    # the release distance is drawn per episode, on its own (not from the ball's rest spot or speed)
     lays = []
     for seed in range(100000, 100040):
         task = make_task("go_avoid", "seen", seed, render=False)
