@@ -4,7 +4,7 @@
 
 For each planner shape (quart: 12 tokens, one command per answer; quart-online-10: 4
 tokens, 10 commands per answer; and no latency) the expert answers with perfect
-perception and no foresight (`tasks.loop.LaggedExpert`), so the success gap between the
+perception and no foresight (`tasks.loop.ExpertPlanner` with that answer shape), so the success gap between the
 shapes is the task's, not a learned planner's. Success per task and per scene kind.
 """
 
@@ -19,7 +19,7 @@ import numpy as np
 
 from tasks import SPLITS, TASKS, make_task
 from tasks.latency import make_latency
-from tasks.loop import LaggedExpert, run_episode
+from tasks.loop import ExpertPlanner, run_episode
 from tasks.parallel import run_jobs
 
 SHAPES = {"quart": (12, 1), "quart-online-10": (4, 10), "none": (0, 1)}
@@ -39,9 +39,8 @@ def _episode(job: tuple) -> dict:
     shape, task_name, split, seed, latency = job
     tokens, chunk = SHAPES[shape]
     task = make_task(task_name, split, seed, walker=_W["walker"], render=False)
-    res = run_episode(
-        task, LaggedExpert(tokens, chunk), seed, latency=make_latency("none" if shape == "none" else latency)
-    )
+    planner = ExpertPlanner(tokens_per_query=tokens, chunk=chunk)
+    res = run_episode(task, planner, seed, latency=make_latency("none" if shape == "none" else latency))
     out = {"shape": shape, "task": task_name, "variant": task.variant(), "success": res.success, "failure": res.failure}
     task.close()
     return out

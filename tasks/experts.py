@@ -212,11 +212,10 @@ class GoAvoidExpert(Expert):
         vx, vy, wz = drive_to(xy, yaw, goal, stop_dist=0.6)
         if xy[0] > cross_x + 0.5:
             return vx, vy, wz, {}  # past the crossing: just go
-        if priv["kind"] == "rolling_ball":
-            if np.linalg.norm(priv["moving"][0]["vel"]) < 0.05:
-                return vx, vy, wz, {}  # a ball at rest beside the path is no threat
-            if not self.crossing_clear(task, priv, xy, cross_x, line_y):
-                return 0.0, 0.0, wz, {}  # rolling at the path: stop where we are until it has passed
+        if priv["kind"] == "rolling_ball":  # a ball at rest beside the path is no threat
+            rolling = np.linalg.norm(priv["moving"][0]["vel"]) >= 0.05
+            if rolling and not self.crossing_clear(task, priv, xy, cross_x, line_y):
+                return 0.0, 0.0, wz, {}  # stop where we are until it has passed
             return vx, vy, wz, {}
         if xy[0] < cross_x - self.standoff + 0.05:
             return vx, vy, wz, {}  # far from the crossing: just go

@@ -182,22 +182,32 @@ def run_episode(
 
 
 class ExpertPlanner:
-    """The scripted expert behind the planner interface: one command per query, no latency.
+    """The scripted expert behind the planner interface: by default one command per query.
 
     With `noise` > 0 the executed command is the expert's plus `CommandNoise` (DART-style
     recovery data) whose scale each episode draws uniformly from [0, noise] (seeded by the
     episode), so the data spans clean to strongly perturbed runs; `labels` keeps the
     expert's clean commands, one per query, which is what a dataset records as the target.
+
+    `tokens_per_query` and `chunk` make it answer the way a learned planner of that shape
+    would: each answer costs that many tokens (what a latency profile charges) and holds
+    `chunk` copies of the command for the state at the query. Perfect perception, no
+    foresight: behind a planner's latency it measures how much a task punishes that latency
+    alone (`scripts/lagged_expert.py`; BENCHMARKS.md, "A ball no planner can foresee").
     """
 
     name = "expert"
 
-    def __init__(self, noise: float = 0.0) -> None:
+    def __init__(self, noise: float = 0.0, tokens_per_query: int = 0, chunk: int = 1) -> None:
+        if tokens_per_query < 0 or chunk < 1:
+            raise ValueError(f"need tokens_per_query >= 0 and chunk >= 1, got {tokens_per_query}, {chunk}")
         from tasks.experts import CommandNoise, make_expert
 
         self._make = make_expert
         self._noise_cls = CommandNoise
         self.noise_scale = noise
+        self.tokens_per_query = tokens_per_query
+        self.chunk = chunk
         self.expert = None
         self.noise = None
         self.labels: list[np.ndarray] = []
@@ -211,33 +221,5 @@ class ExpertPlanner:
     def act(self, obs, task):
         label = self.expert.act(task)
         self.labels.append(label)
-        return self.noise(label)[None, :], {"tokens": 0, "wall_time_s": 0.0}
-
-
-class LaggedExpert:
-    """The scripted expert answering the way a learned planner of another shape would: each
-    answer costs `tokens_per_query` tokens (what a latency profile charges) and holds `chunk`
-    copies of the expert's command for the state at the query.
-
-    Why: perfect perception, no foresight. Behind a planner's latency it measures how much a
-    task punishes that latency alone, apart from what the planner learned
-    (`scripts/lagged_expert.py`; BENCHMARKS.md, "A ball no planner can foresee").
-    """
-
-    def __init__(self, tokens_per_query: int, chunk: int = 1) -> None:
-        if tokens_per_query < 0 or chunk < 1:
-            raise ValueError(f"need tokens_per_query >= 0 and chunk >= 1, got {tokens_per_query}, {chunk}")
-        from tasks.experts import make_expert
-
-        self._make = make_expert
-        self.tokens_per_query = tokens_per_query
-        self.chunk = chunk
-        self.name = f"expert-{tokens_per_query}x{chunk}"
-        self.expert = None
-
-    def reset(self, task: Task) -> None:
-        self.expert = self._make(task.name)
-
-    def act(self, obs, task):
-        command = self.expert.act(task)
-        return np.repeat(command[None], self.chunk, axis=0), {"tokens": self.tokens_per_query, "wall_time_s": 0.0}
+        commands = np.repeat(self.noise(label)[None, :], self.chunk, axis=0)
+        return commands, {"tokens": self.tokens_per_query, "wall_time_s": 0.0}

@@ -190,15 +190,14 @@ def test_rolling_ball_punishes_a_late_answer(walker):
     """The expert itself, behind quart's latency under fuyu-8b (0.5 s, one command per answer),
     runs into the ball; behind quart-online-10's (0.2 s, ten commands per answer) it stops in time."""
     from tasks.latency import make_latency
-    from tasks.loop import LaggedExpert
 
     seed, fuyu = 100001, make_latency("fuyu-8b")
-    late = run_episode(
-        make_task("go_avoid", "seen", seed, walker=walker, render=False), LaggedExpert(12, 1), seed, fuyu
-    )
-    quick = run_episode(
-        make_task("go_avoid", "seen", seed, walker=walker, render=False), LaggedExpert(4, 10), seed, fuyu
-    )
+
+    def run(tokens: int, chunk: int):
+        task = make_task("go_avoid", "seen", seed, walker=walker, render=False)
+        return run_episode(task, ExpertPlanner(tokens_per_query=tokens, chunk=chunk), seed, fuyu)
+
+    late, quick = run(12, 1), run(4, 10)
     assert late.failure == "collision" and quick.success
     assert late.queries < quick.queries  # 2 Hz against 5 Hz answers
 
