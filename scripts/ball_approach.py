@@ -3,10 +3,11 @@
     python scripts/ball_approach.py --planners expert,quart,quart-online-10 --balls 6
 
 For the first `--balls` rolling-ball episodes of the seen split (seeds from 100000), under
-`--latency` (the expert: none): the outcome, the release distance, the mean commanded and
-measured forward speed while the robot was within 2.2 m of the ball's lane before the
-release point, and how far past the lane the robot got. A planner that slows before the
-release buys itself time to react; one that stops there never sees the ball roll.
+`--latency` (the expert: none): the outcome, how far from the ball's lane the robot was
+when the ball started rolling (it is released on the robot's time to reach it), the mean
+commanded and measured forward speed while the robot was within 2.2 m of the lane before
+the release, and how far past the lane the robot got. A planner that stops before the
+release never sees the ball roll.
 """
 
 from __future__ import annotations
@@ -50,14 +51,16 @@ def main(argv: list[str] | None = None) -> None:
         for seed in seeds:
             task = make_task("go_avoid", "seen", seed, walker=walker, render=name != "expert")
             res = run_episode(task, planner, seed, latency=latency)
-            cross, trigger = task.layout["cross_x"], task.layout["trigger_dist"]
+            cross, release_x = task.layout["cross_x"], task.ball_release_x
             x = np.array(res.record["position"])[:, 0]
             vx_cmd = np.array(res.record["commands"])[:, 0]
-            before = (x > cross - 2.2) & (x < cross - trigger)
+            before = (x > cross - 2.2) & (x < (cross if release_x is None else release_x))
+            release = "never released" if release_x is None else f"released at {cross - release_x:.2f} m"
             speed = np.diff(x, prepend=x[0]) / 0.02
             outcome = "ok" if res.success else res.failure
             print(
-                f"{name} seed {seed}: {outcome}, release at {trigger:.2f} m, before it commanded vx "
+                f"{name} seed {seed}: {outcome}, {release} (release time {task.layout['release_time']:.2f} s), "
+                f"before it commanded vx "
                 f"{vx_cmd[before].mean():.2f} m/s, moved {speed[before].mean():.2f} m/s, got to "
                 f"{x.max() - cross:+.2f} m past the lane"
             )

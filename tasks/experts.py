@@ -87,7 +87,10 @@ class Expert:
         self.phase = "go"
         self._command: np.ndarray | None = None
 
-    def act(self, task: Task) -> np.ndarray:
+    def act(self, task: Task, steps: int = 1) -> np.ndarray:
+        """The next command for the state now. `steps` > 1: the low-pass advances that many
+        50 Hz steps towards this state's plan at once (an expert that answers only now and
+        then, behind a planner's latency, catches up on the steps it did not answer)."""
         priv = task.privileged()
         vx, vy, wz, extra = self.plan(task, priv)
         raw = cmds.make_command("trot", vx=vx, vy=vy, wz=wz, **extra)
@@ -95,8 +98,9 @@ class Expert:
             self._command = raw
         else:
             cont = [i for i in range(cmds.COMMAND_DIM) if i not in cmds.DISCRETE_DIMS]
+            gain = 1.0 - (1.0 - self.smoothing) ** max(1, steps)
             self._command = self._command.copy()
-            self._command[cont] += self.smoothing * (raw[cont] - self._command[cont])
+            self._command[cont] += gain * (raw[cont] - self._command[cont])
             self._command[list(cmds.DISCRETE_DIMS)] = raw[list(cmds.DISCRETE_DIMS)]
         return self._command.copy()
 

@@ -5,25 +5,31 @@ rolling across the path when the robot comes near, or a bar sliding back and for
 it (mocap). Touching the obstacle fails; reaction time decides the moving cases.
 
 The ball waits at rest beside the path, on the robot's left, in view of its camera, and
-rolls across the path once the robot comes within `trigger_dist` of its lane; that
-distance is drawn per episode (1.0-1.4 m) and nothing in the scene shows it, so no planner
-can foresee the release: it has to see the ball move and stop in time. The ball's speed is
-timed to meet a robot that walks on. At cruise speed (0.7 m/s) a robot has 0.7-1.3 s from
-the release, braking included, to stop 0.5 m short of the ball's lane: the expert behind
-quart-online-10's answers under fuyu-8b (0.2 s, ten commands each) always does, behind
-quart's (0.5 s, one command each) one time in three (`scripts/lagged_expert.py`). A learned
-quart still dodges most balls: it slows down before them (BENCHMARKS.md).
-Why this form (since 2026-12-16, sixteenth session; BENCHMARKS.md, "A ball no planner can
-foresee"): the seventh session's ball was released at a fixed point ahead of a stand-off
-where the expert always stopped and waited, so "stop 1.4 m before the ball" was learnable
-from position alone and a planner 0.5 s late did as well as one 0.2 s late. Before that
-(seventh session) the ball rolled in from out of the camera's view.
+rolls across the path once the robot, at the speed it is moving, would reach the meeting
+point (its base `BALL_MEET_SHORT` short of the ball's lane, its front already in the
+ball's path) within `release_time`; that time is drawn per episode (`BALL_RELEASE_TIME`)
+and nothing in the scene shows it, so no planner can foresee the release: it has to see
+the ball move and stop in time. The ball rolls at the speed that brings it to the path
+line in `release_time`, so it meets a robot that keeps its speed, fast or slow: creeping
+towards the ball buys no time to react (a slow robot is released on nearer). A robot that
+stands still never releases the ball and times out. 0.7-0.95 s is short enough that the
+expert behind quart's latency under fuyu-8b (0.5 s, one command per answer) runs into the
+ball and behind quart-online-10's (0.2 s, ten commands per answer) stops in time; 1.0 s
+lets half the late answers through (`scripts/lagged_expert.py`, BENCHMARKS.md).
+Why this form (since 2026-12-17, seventeenth session; BENCHMARKS.md, "A ball released on
+time to reach"): the sixteenth session's ball was released at a drawn *distance*, and a
+learned quart slowed down before the ball, which gave it seconds to see the ball roll
+and stop. Before that, the ball was released at a fixed point ahead of a stand-off where
+the expert always stopped and waited, so "stop 1.4 m before the ball" was learnable from
+position alone (sixteenth session), and before that (seventh session) it rolled in from
+out of the camera's view.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from locomotion import constants as LC
 from tasks.base import Task
 from tasks.go_to import SUCCESS_RADIUS
 from tasks.scene import GEOM, OBJ, add_shape, geom_ids, touching
@@ -32,11 +38,9 @@ from tasks.vocab import colors_for, shapes_for
 OBSTACLE_KINDS = ("static", "rolling_ball", "sliding_bar")
 BALL_RADIUS = 0.15
 BALL_OFFSET = (0.5, 0.6)  # m left of the path at rest: clear of the robot's lane, in view until release
-BALL_TRIGGER = (1.0, 1.4)  # m from the ball's lane to the robot's base when the ball starts rolling
-# the ball's speed is timed to reach the robot's lane when a robot that walks on at this
-# speed has its base this far short of the lane (its front already in the ball's path)
-BALL_MEET_SPEED = 0.7
-BALL_MEET_SHORT = 0.3
+BALL_RELEASE_TIME = (0.7, 0.95)  # s the robot, at its speed, is from the meeting point when the ball starts rolling
+BALL_MEET_SHORT = 0.3  # m: the robot's base this far short of the ball's lane has its front in the ball's path
+SPEED_WINDOW = 15  # control steps (0.3 s) over which the robot's forward speed is averaged for the release
 BAR_HALF = (0.1, 0.5, 0.15)
 
 
@@ -56,11 +60,10 @@ class GoAvoid(Task):
             lay["obstacle_pos"] = (cross_x, line_y + float(rng.uniform(-0.15, 0.15)))
         elif kind == "rolling_ball":
             offset = float(rng.uniform(*BALL_OFFSET))
-            trigger = float(rng.uniform(*BALL_TRIGGER))
-            speed = offset * BALL_MEET_SPEED / (trigger - BALL_MEET_SHORT)
+            release_time = float(rng.uniform(*BALL_RELEASE_TIME))
             lay["obstacle_pos"] = (cross_x, line_y + offset)
-            lay["ball_vel"] = (0.0, -speed)
-            lay["trigger_dist"] = trigger
+            lay["ball_vel"] = (0.0, -offset / release_time)
+            lay["release_time"] = release_time
         else:
             lay["bar_amplitude"] = 2.0
             lay["bar_period"] = float(rng.uniform(5.0, 7.0))
@@ -106,15 +109,21 @@ class GoAvoid(Task):
             self._ball_init_vel = np.array([0.0, vy, 0.0, -vy / BALL_RADIUS, 0.0, 0.0])
         self._mocap_id = m.body_mocapid[self.obstacle_body]
         self._ball_released = False  # every reset builds a fresh world: the ball rests again
+        self.ball_release_x: float | None = None  # the robot's base x when the ball started rolling
+        self._recent_x: list[float] = []
         del d
 
     def _before_step(self):
         d = self.world.data
         if self.layout["kind"] == "rolling_ball" and not self._ball_released:
-            xy, _ = self.robot_xy_yaw()
-            if xy[0] >= self.layout["cross_x"] - self.layout["trigger_dist"]:
+            x = float(self.robot_xy_yaw()[0][0])
+            self._recent_x = [*self._recent_x[-SPEED_WINDOW:], x]
+            speed = max(0.0, (x - self._recent_x[0]) / (LC.CONTROL_DT * max(1, len(self._recent_x) - 1)))
+            to_meet = self.layout["cross_x"] - BALL_MEET_SHORT - x
+            if to_meet <= speed * self.layout["release_time"]:
                 d.qvel[self._ball_dof : self._ball_dof + 6] = self._ball_init_vel  # rolling without slipping
                 self._ball_released = True
+                self.ball_release_x = x
         if self.layout["kind"] == "sliding_bar":
             d.mocap_pos[self._mocap_id] = self._bar_pos(self.world.time)
 

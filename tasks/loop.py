@@ -23,6 +23,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from locomotion import commands as cmds
+from locomotion import constants as LC
 from tasks.base import Task
 
 
@@ -211,15 +212,22 @@ class ExpertPlanner:
         self.expert = None
         self.noise = None
         self.labels: list[np.ndarray] = []
+        self._last_query: float | None = None
 
     def reset(self, task: Task) -> None:
         self.expert = self._make(task.name)
         draw = float(np.random.default_rng([task.seed, 0x5CA1E]).uniform()) if self.noise_scale else 0.0
         self.noise = self._noise_cls(self.noise_scale * draw, task.seed)
         self.labels = []
+        self._last_query: float | None = None
 
     def act(self, obs, task):
-        label = self.expert.act(task)
+        # between two answers the expert's low-pass catches up on the 50 Hz steps it skipped,
+        # as a planner trained on its per-step labels would (one step per query when queried every step)
+        now = task.world.time
+        steps = 1 if self._last_query is None else max(1, round((now - self._last_query) / LC.CONTROL_DT))
+        self._last_query = now
+        label = self.expert.act(task, steps)
         self.labels.append(label)
         commands = np.repeat(self.noise(label)[None, :], self.chunk, axis=0)
         return commands, {"tokens": self.tokens_per_query, "wall_time_s": 0.0}

@@ -7,6 +7,7 @@ import pytest
 from locomotion import commands as cmds
 from locomotion.policy import SHIPPED_WALKER, load_walker
 from tasks import SPLITS, TASKS, make_task
+from tasks.go_avoid import BALL_MEET_SHORT, BALL_RELEASE_TIME
 from tasks.loop import ExpertPlanner, run_episode
 from tasks.vocab import instruction_templates
 
@@ -150,11 +151,30 @@ def test_rolling_ball_waits_in_view_until_the_robot_comes_near(walker):
     left = pos[1] - lay["target"]["pos"][1] * pos[0] / lay["target"]["pos"][0]
     assert 0.45 < left < 0.65  # beside the path, on the left
     assert np.degrees(np.arctan2(pos[1] - xy[1], pos[0] - xy[0])) < 75.0 / 2  # in the head camera's view
-    teleport(task, lay["cross_x"] - lay["trigger_dist"] + 0.05, xy[1])
+    assert task.ball_release_x is None
+    teleport(task, lay["cross_x"] - BALL_MEET_SHORT + 0.05, xy[1])  # at the meeting point: due at once
     for _ in range(3):
         task.step(cmds.make_command("trot"))
     _, vel = task.obstacle_state()
     assert vel[1] < -0.2  # released: rolling across the path, to the right
+
+
+@needs_walker
+def test_rolling_ball_waits_for_a_slow_robot_to_come_nearer(walker):
+    """Released on time to reach, not distance: creeping towards the ball buys no time to react,
+    and the ball meets the robot wherever its speed brings it."""
+
+    def release_distance(vx: float) -> float:
+        task = make_task("go_avoid", "seen", seed=100001, walker=walker, render=False)
+        task.reset()
+        while task.ball_release_x is None and task.world.time < 12.0:
+            task.step(cmds.make_command("trot", vx=vx))
+        assert task.ball_release_x is not None
+        return task.layout["cross_x"] - task.ball_release_x
+
+    fast, slow = release_distance(0.7), release_distance(0.3)
+    assert slow < fast - 0.15
+    assert BALL_MEET_SHORT < slow and fast < BALL_MEET_SHORT + 0.7 * BALL_RELEASE_TIME[1] + 0.05
 
 
 @needs_walker
@@ -173,16 +193,16 @@ def test_rolling_ball_hits_a_robot_that_walks_on(walker, monkeypatch):
 
 
 def test_rolling_ball_release_cannot_be_foreseen():
-    # the release distance is drawn per episode, on its own (not from the ball's rest spot or speed)
+    # the release time is drawn per episode, on its own (not from the ball's rest spot or speed)
     lays = []
     for seed in range(100000, 100040):
         task = make_task("go_avoid", "seen", seed, render=False)
         task.generate(seed)
         if task.layout["kind"] == "rolling_ball":
             lays.append(task.layout)
-    triggers = [lay["trigger_dist"] for lay in lays]
-    assert len(lays) >= 5 and max(triggers) - min(triggers) > 0.2
-    assert all(1.0 <= t <= 1.4 for t in triggers)
+    times = [lay["release_time"] for lay in lays]
+    assert len(lays) >= 5 and max(times) - min(times) > 0.1
+    assert all(BALL_RELEASE_TIME[0] <= t <= BALL_RELEASE_TIME[1] for t in times)
 
 
 @needs_walker
