@@ -16,13 +16,16 @@ stands still never releases the ball and times out. 0.7-0.95 s is short enough t
 expert behind quart's latency under fuyu-8b (0.5 s, one command per answer) runs into the
 ball and behind quart-online-10's (0.2 s, ten commands per answer) stops in time; 1.0 s
 lets half the late answers through (`scripts/lagged_expert.py`, BENCHMARKS.md).
-Why this form (since 2026-12-17, seventeenth session; BENCHMARKS.md, "A ball released on
-time to reach"): the sixteenth session's ball was released at a drawn *distance*, and a
-learned quart slowed down before the ball, which gave it seconds to see the ball roll
-and stop. Before that, the ball was released at a fixed point ahead of a stand-off where
-the expert always stopped and waited, so "stop 1.4 m before the ball" was learnable from
-position alone (sixteenth session), and before that (seventh session) it rolled in from
-out of the camera's view.
+Why this form (since 2026-12-16, seventeenth session; BENCHMARKS.md, "A ball released on
+time to reach"): the sixteenth session's ball was released at a distance drawn from
+1.0-1.4 m, which left a robot at cruise speed 0.7-1.3 s to stop: enough for quart's 0.5 s
+answers (the learned quart dodged 28 of 36 balls), and a robot that slowed down before the
+ball had longer still. (The proxy that then said a 0.5 s expert loses two balls in three
+advanced the expert's low-pass one 50 Hz step per answer, so it braked over seconds;
+`tasks.loop.ExpertPlanner` now catches up on the skipped steps.) Before that, the ball was
+released at a fixed point ahead of a stand-off where the expert always stopped and waited,
+so "stop 1.4 m before the ball" was learnable from position alone, and before that
+(seventh session) it rolled in from out of the camera's view.
 """
 
 from __future__ import annotations

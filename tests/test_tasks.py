@@ -222,6 +222,40 @@ def test_rolling_ball_punishes_a_late_answer(walker):
     assert late.queries < quick.queries  # 2 Hz against 5 Hz answers
 
 
+def test_a_late_expert_catches_up_on_the_steps_it_skipped(walker):
+    """Behind a planner's latency the expert answers every few steps; its command low-pass
+    then advances as many 50 Hz steps as passed (one answer 0.5 s late is not 25 times slower
+    to brake than the per-step expert), and one step per answer when queried every step."""
+    from tasks import experts
+
+    class Switch(experts.Expert):
+        vx = 0.7
+
+        def plan(self, task, priv):
+            return self.vx, 0.0, 0.0, {}
+
+    task = make_task("go_to", "seen", seed=3, walker=walker, render=False)
+    task.reset()
+    stepwise, caught_up = Switch(), Switch()
+    stepwise.act(task), caught_up.act(task)
+    stepwise.vx = caught_up.vx = 0.0
+    for _ in range(5):
+        a = stepwise.act(task)
+    b = caught_up.act(task, steps=5)
+    np.testing.assert_allclose(a, b, atol=1e-9)
+    assert b[cmds.IDX["vx"]] == pytest.approx(0.7 * 0.75**5)
+
+    planner = ExpertPlanner(tokens_per_query=12)
+    planner.reset(task)
+    planner.expert = Switch()
+    planner.act(None, task)
+    planner.expert.vx = 0.0
+    for _ in range(25):
+        task.step(cmds.make_command("trot", vx=0.0))
+    commands, _ = planner.act(None, task)  # 25 steps later: nearly stopped, not 0.75 of the way
+    assert commands[0, cmds.IDX["vx"]] == pytest.approx(0.7 * 0.75**25, abs=1e-6)
+
+
 @needs_walker
 @pytest.mark.parametrize("name", sorted(TASKS))
 def test_expert_solves_each_task(name, walker):
