@@ -15,7 +15,9 @@ towards the ball buys no time to react (a slow robot is released on nearer). A r
 stands still never releases the ball and times out. 0.7-0.95 s is short enough that the
 expert behind quart's latency under fuyu-8b (0.5 s, one command per answer) runs into the
 ball and behind quart-online-10's (0.2 s, ten commands per answer) stops in time; 1.0 s
-lets half the late answers through (`scripts/lagged_expert.py`, BENCHMARKS.md).
+lets half the late answers through (`scripts/lagged_expert.py`, BENCHMARKS.md). The learned
+planners lose about half the balls alike (quart-online-10 also without latency): in one
+64x64 frame the roll shows only as the ball's displacement from where it rested.
 Why this form (since 2026-12-16, seventeenth session; BENCHMARKS.md, "A ball released on
 time to reach"): the sixteenth session's ball was released at a distance drawn from
 1.0-1.4 m, which left a robot at cruise speed 0.7-1.3 s to stop: enough for quart's 0.5 s
