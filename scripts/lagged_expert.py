@@ -1,6 +1,7 @@
 """How much does a task punish latency alone? The scripted expert behind each planner's latency.
 
     python scripts/lagged_expert.py --tasks go_avoid --split seen --episodes 50 --latency fuyu-8b --json
+    python scripts/lagged_expert.py --tasks go_avoid --episodes 48 --release-time 0.8 --json  # one release time
 
 For each planner shape (quart: 12 tokens, one command per answer; quart-online-10: 4
 tokens, 10 commands per answer; and no latency) the expert answers with perfect
@@ -26,13 +27,17 @@ SHAPES = {"quart": (12, 1), "quart-online-10": (4, 10), "none": (0, 1)}
 _W: dict = {}
 
 
-def _init(walker: str | None) -> None:
+def _init(walker: str | None, release_time: float | None = None) -> None:
     import torch
 
     from locomotion import load_walker
 
     torch.set_num_threads(1)
     _W["walker"] = load_walker(walker)
+    if release_time is not None:  # every ball of go_avoid released this long before it would meet the robot
+        import tasks.go_avoid
+
+        tasks.go_avoid.BALL_RELEASE_TIME = (release_time, release_time)
 
 
 def _episode(job: tuple) -> dict:
@@ -55,6 +60,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=100000)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--walker", default=None)
+    parser.add_argument("--release-time", type=float, default=None, help="go_avoid: fix the ball's release time (s)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     names = list(TASKS) if args.tasks == "all" else args.tasks.split(",")
@@ -69,8 +75,10 @@ def main(argv: list[str] | None = None) -> None:
         for seed in range(args.seed, args.seed + args.episodes)
     ]
     t0 = time.time()
-    results = list(run_jobs(_episode, jobs, args.workers, _init, (args.walker,)))
+    results = list(run_jobs(_episode, jobs, args.workers, _init, (args.walker, args.release_time)))
     out: dict = {"latency": args.latency, "split": args.split, "episodes": args.episodes}
+    if args.release_time is not None:
+        out["release_time"] = args.release_time
     for shape in SHAPES:
         for name in names:
             rs = [r for r in results if r["shape"] == shape and r["task"] == name]

@@ -32,6 +32,8 @@ so "stop 1.4 m before the ball" was learnable from position alone, and before th
 
 from __future__ import annotations
 
+from collections import deque
+
 import numpy as np
 
 from locomotion import constants as LC
@@ -115,14 +117,14 @@ class GoAvoid(Task):
         self._mocap_id = m.body_mocapid[self.obstacle_body]
         self._ball_released = False  # every reset builds a fresh world: the ball rests again
         self.ball_release_x: float | None = None  # the robot's base x when the ball started rolling
-        self._recent_x: list[float] = []
+        self._recent_x: deque[float] = deque(maxlen=SPEED_WINDOW + 1)
         del d
 
     def _before_step(self):
         d = self.world.data
         if self.layout["kind"] == "rolling_ball" and not self._ball_released:
             x = float(self.robot_xy_yaw()[0][0])
-            self._recent_x = [*self._recent_x[-SPEED_WINDOW:], x]
+            self._recent_x.append(x)
             speed = max(0.0, (x - self._recent_x[0]) / (LC.CONTROL_DT * max(1, len(self._recent_x) - 1)))
             to_meet = self.layout["cross_x"] - BALL_MEET_SHORT - x
             if to_meet <= speed * self.layout["release_time"]:
