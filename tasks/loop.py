@@ -12,6 +12,11 @@ A planner with an `expect_latency(seconds)` method is told the latency of its an
 the episode's start the latency model's figure for its `tokens_per_query` (0 s of wall
 time for `measured`), then after every query that query's latency. A latency-reading planner
 (`vla`, `model.latency_input_steps`) plans that far ahead; the others ignore it.
+
+A planner with `previous_frame_steps` = k > 0 (`vla`, `model.previous_frame_steps`) also gets
+`obs["previous_image"]`, the egocentric frame k steps before the query (the current frame
+in the first k steps). Rendering is what costs, so the loop renders only the frames a query
+can ask for: once an answer is pending, every step from k before its arrival on.
 """
 
 from __future__ import annotations
@@ -92,6 +97,9 @@ def run_episode(
     expect = getattr(planner, "expect_latency", None)
     if expect is not None:
         expect(float(latency({"tokens": getattr(planner, "tokens_per_query", 0), "wall_time_s": 0.0})))
+    lag = int(getattr(planner, "previous_frame_steps", 0) or 0)
+    frames: dict[int, np.ndarray] = {}  # step -> egocentric frame, kept for the next query's earlier frame
+    render_from = 0  # with lag > 0: the first step whose frame the next query may need
     queue: list[np.ndarray] = []
     pending: tuple[float, np.ndarray] | None = None
     last_command = cmds.make_command("trot")
@@ -116,13 +124,20 @@ def run_episode(
         if pending is not None and t + 1e-9 >= pending[0]:
             queue, pending = list(pending[1]), None  # a fresh answer replaces what is left of the old chunk
             arrivals.append(t)
+        if lag and step >= render_from and task.render_images:
+            frames[step] = obs["image"]
         if pending is None:  # the next query starts as soon as the previous answer has arrived
+            if lag and task.render_images:
+                obs["previous_image"] = frames[step - lag] if step >= lag else obs["image"]
             commands, qinfo = planner.act(obs, task)
             commands = np.atleast_2d(np.asarray(commands, dtype=np.float64))
             if commands.shape[-1] != cmds.COMMAND_DIM or commands.shape[0] < 1:
                 raise ValueError(f"planner {planner.name!r} returned commands of shape {commands.shape}")
             delay = max(0.0, float(latency(qinfo)))
             pending = (t + delay, commands)
+            if lag:  # the next query comes at the answer's arrival: keep the frames from k before it
+                render_from = step + int(delay / LC.CONTROL_DT + 1e-6) - lag - 1
+                frames = {s: f for s, f in frames.items() if s >= min(render_from, step - lag)}
             if expect is not None:
                 expect(delay)
             queries += 1

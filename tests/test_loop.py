@@ -247,3 +247,39 @@ def test_loop_tells_the_planner_its_latency(walker):
     np.testing.assert_allclose(planner.told_at_query, [0.2, 0.2, 0.2])
     run_episode(task, planner, seed=0, latency=make_latency("none"), max_steps=3)
     assert planner.told_at_query[-3:] == [0.0, 0.0, 0.0]
+
+
+class FramePlanner(FakePlanner):
+    """Reads an earlier frame `previous_frame_steps` back; records what each query got."""
+
+    previous_frame_steps = 5
+
+    def __init__(self, chunk=10):
+        super().__init__(chunk)
+        self.seen = []
+
+    def act(self, obs, task):
+        self.seen.append((int(obs["image"][0, 0, 0]), int(obs["previous_image"][0, 0, 0])))
+        return super().act(obs, task)
+
+
+@pytest.mark.parametrize("latency_s", [0.0, 0.04, 0.2, 0.5])
+def test_loop_hands_a_frame_reader_the_frame_k_steps_back(walker, latency_s, monkeypatch):
+    task = make_task("go_to", seed=0, walker=walker, image_size=8)
+    renders = []
+
+    def render(world, camera, w, h):  # every frame shows the step it was rendered at
+        step = int(round(world.time / 0.02))
+        renders.append(step)
+        return np.full((h, w, 3), step, np.uint8)
+
+    task.reset(0)  # builds the world, whose class every later reset's world shares
+    monkeypatch.setattr(type(task.world), "render", render)
+    planner = FramePlanner(10)
+    res = run_episode(task, planner, seed=0, latency=lambda info: latency_s, max_steps=80)
+    query_steps = [int(round(t / 0.02)) for t in res.query_times]
+    assert [now for now, _ in planner.seen] == query_steps
+    assert [prev for _, prev in planner.seen] == [s - 5 if s >= 5 else s for s in query_steps]
+    # only the frames a query can ask for are rendered: 6 or 7 per query when answers are slow
+    if latency_s >= 0.2:
+        assert len(renders) <= 7 * len(query_steps) < 80

@@ -796,3 +796,58 @@ def test_colour_match_map_finds_the_named_colour_in_any_light():
     with pytest.raises(ValueError, match="minilm\\+colour"):
         VLAConfig(colour_match=True)
     VLAConfig(colour_match=True, text_encoder="minilm+colour", text_dim=388)
+
+
+def test_previous_frame_rides_along_as_three_more_channels(tmp_path):
+    from tasks.dataset import read_meta, write_episode
+    from vla.data import PlannerData, augment_images, rotate_hue
+
+    path = fake_episode(tmp_path / "ds", "go_to", 0, steps=40)  # frames every 5 steps
+    with np.load(path) as z:
+        arrays = {k: z[k] for k in z.files if k != "meta"}
+    arrays["images"] = np.stack([np.full((8, 8, 3), 10 * k, np.uint8) for k in range(8)])  # frame k shows 10k
+    write_episode(path, arrays, read_meta(path))
+    data = PlannerData(str(tmp_path / "ds"), BinVocab(), HashingEncoder(), previous_frame_steps=10)
+    img = data.images(np.arange(8)).numpy()
+    assert img.shape == (8, 8, 8, 6)
+    np.testing.assert_array_equal(img[:, 0, 0, 0], 10 * np.arange(8))
+    # two frames (10 steps) earlier; the first two frames have none, so they repeat themselves
+    np.testing.assert_array_equal(img[:, 0, 0, 3], [0, 10, 0, 10, 20, 30, 40, 50])
+    with pytest.raises(ValueError, match="multiple of the dataset's --image-every"):
+        PlannerData(str(tmp_path / "ds"), BinVocab(), HashingEncoder(), previous_frame_steps=7)
+    # augmentation shifts and jitters both frames alike; the hue turn turns each frame's RGB
+    gen = torch.Generator().manual_seed(0)
+    both = torch.from_numpy(np.concatenate([img[:, :, :, :3], img[:, :, :, :3]], axis=-1))
+    out = augment_images(both, gen, shift=2)
+    assert torch.equal(out[..., :3], out[..., 3:])
+    angles = torch.linspace(-3, 3, 8)
+    assert torch.equal(rotate_hue(both, angles)[..., 3:], rotate_hue(both[..., :3].contiguous(), angles))
+
+
+def test_motion_encoder_reads_the_difference_of_the_two_frames():
+    cfg = VLAConfig(variant="quart", hidden=32, layers=1, heads=2, mlp=64, previous_frame_steps=5)
+    assert VLAConfig(variant="quart").image_channels == 3 and cfg.image_channels == 6
+    with pytest.raises(ValueError, match="previous_frame_steps"):
+        VLAConfig(previous_frame_steps=-1)
+    torch.manual_seed(0)
+    planner = Planner(build_model(cfg), BinVocab(), text_encoder=HashingEncoder())
+    rng = np.random.default_rng(0)
+    now, earlier = (rng.integers(0, 255, (64, 64, 3), dtype=np.uint8) for _ in range(2))
+    proprio = np.zeros(23, np.float32)
+    still, _ = planner.act_raw(now, "go", proprio)  # no earlier frame yet: the current one stands in
+    same, _ = planner.act_raw(now, "go", proprio, previous_image=now)
+    np.testing.assert_array_equal(still, same)
+    with torch.no_grad():
+        enc = planner.model.image
+        x = torch.from_numpy(np.concatenate([now, now], -1))[None]
+        y = torch.from_numpy(np.concatenate([now, earlier], -1))[None]
+        assert not torch.allclose(enc(x, torch.zeros(1, 384)), enc(y, torch.zeros(1, 384)))
+        with pytest.raises(ValueError, match="reads 6 channels"):
+            enc(torch.from_numpy(now)[None], torch.zeros(1, 384))
+    with pytest.raises(ValueError, match="previous_image must be 64x64x3"):
+        planner.act_raw(now, "go", proprio, previous_image=now[:32])
+
+
+def build_model(cfg):
+    vocab = BinVocab()
+    return VLAModel(cfg, vocab.vocab_size, vocab.tokens_per_query, vocab.commands_per_query)

@@ -63,18 +63,18 @@ def time_queries(
     change in the machine's load during the run hits every variant alike (the speed-up is
     a ratio), while each block runs with warm caches, as a deployed planner would."""
     size = next(iter(planners.values())).model.cfg.image_size
-    image = rng.integers(0, 255, (size, size, 3), dtype=np.uint8)
+    image, earlier = rng.integers(0, 255, (2, size, size, 3), dtype=np.uint8)  # earlier: for frame readers
     proprio = rng.normal(size=23).astype(np.float32)
     instruction = "go to the red ball with a trotting gait"
     for planner in planners.values():
         for _ in range(5):
-            planner.act_raw(image, instruction, proprio)
+            planner.act_raw(image, instruction, proprio, earlier)
     runs: dict[str, list[dict]] = {v: [] for v in planners}
     for start in range(0, queries, block):
         for v, planner in planners.items():
-            planner.act_raw(image, instruction, proprio)  # re-warm after the other variants
+            planner.act_raw(image, instruction, proprio, earlier)  # re-warm after the other variants
             for _ in range(min(block, queries - start)):
-                commands, info = planner.act_raw(image, instruction, proprio)
+                commands, info = planner.act_raw(image, instruction, proprio, earlier)
                 runs[v].append({**info, "commands": commands.shape[0]})
     return runs
 
@@ -150,7 +150,14 @@ def validation_scores(planner: Planner, data_root: str, max_samples: int) -> dic
     shift = int(planner.info.get("target_shift_steps", 0))
     scores = {}
     for s in {shift, 0}:  # one pass for an unshifted planner
-        data = PlannerData(data_root, planner.vocab, planner.text, episodes=val_eps, target_shift=s)
+        data = PlannerData(
+            data_root,
+            planner.vocab,
+            planner.text,
+            episodes=val_eps,
+            target_shift=s,
+            previous_frame_steps=planner.model.cfg.previous_frame_steps,
+        )
         scores[s] = evaluate(planner.model, data, planner.vocab, planner.device, max_samples=max_samples)
     out: dict = {"target_shift_steps": shift}
     for key, s in (("", shift), ("_unshifted", 0)):

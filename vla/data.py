@@ -30,6 +30,7 @@ class PlannerData:
         extra: tuple[tuple[str, list[str] | None], ...] = (),
         target_shift: int = 0,
         colour_variants: int = 0,
+        previous_frame_steps: int = 0,
     ) -> None:
         """`extra`: more (root, episodes) sources merged in, e.g. a DART-style dataset.
 
@@ -38,9 +39,15 @@ class PlannerData:
         `colour_variants` > 0 (a `ColourPriorEncoder`): also embed up to that many copies of
         each instruction with its colour name replaced by one of nearly the same colour (never
         a held-out colour of `tasks.vocab.UNSEEN_COLORS`), for `batch(synonym_share=...)`.
+        `previous_frame_steps` > 0 (`VLAConfig.previous_frame_steps`): every image also carries
+        the frame that many steps earlier as channels 3-5 (the first frame's own copy where the
+        episode has none yet, as in the closed loop); the episodes' frames must lie a whole
+        number of frames apart at that spacing.
         """
         if target_shift < 0:
             raise ValueError(f"target_shift must be >= 0, got {target_shift}")
+        if previous_frame_steps < 0:
+            raise ValueError(f"previous_frame_steps must be >= 0, got {previous_frame_steps}")
         sources = [(root, episodes), *extra]
         for k, (src, eps) in enumerate(sources):
             ds = ChunkDataset(
@@ -79,6 +86,28 @@ class PlannerData:
         self.text_task = torch.tensor([task_names.index(task_of_text[t]) for t in unique])
         self._other_task_texts = [torch.nonzero(self.text_task != k)[:, 0] for k in range(len(task_names))]
         self.proprio = torch.tensor(np.stack([self.ds.episodes[int(e)].proprio[int(s)] for e, _, s in self.ds.index]))
+        self.previous_frame_steps = previous_frame_steps
+        self.previous_frame = self._previous_frames(previous_frame_steps) if previous_frame_steps else None
+
+    def _previous_frames(self, lag: int) -> np.ndarray:
+        """Per sample, the index (in its episode) of the frame `lag` steps before its own."""
+        out = np.empty(len(self.ds.index), dtype=np.int64)
+        for row, (e, k, step) in enumerate(self.ds.index):
+            steps = self.ds.episodes[int(e)].image_steps
+            want = int(step) - lag
+            if want < int(steps[0]):
+                out[row] = k  # no frame that early: the loop repeats the current one too
+                continue
+            j = int(np.searchsorted(steps, want))
+            if j >= len(steps) or int(steps[j]) != want:
+                path = self.ds.episodes[int(e)].meta.get("path", f"episode {int(e)}")
+                raise ValueError(
+                    f"{path}: no frame {lag} steps before step {int(step)} (frames at steps "
+                    f"{steps[:4].tolist()}...): previous_frame_steps must be a multiple of the "
+                    "dataset's --image-every"
+                )
+            out[row] = j
+        return out
 
     def __len__(self) -> int:
         return len(self.targets)
@@ -89,9 +118,16 @@ class PlannerData:
         return np.nonzero((steps < seconds * CONTROL_HZ) | (self.ds.index[:, 1] == 0))[0]
 
     def images(self, idx: np.ndarray) -> torch.Tensor:
-        return torch.from_numpy(
-            np.stack([self.ds.episodes[int(self.ds.index[i, 0])].images[int(self.ds.index[i, 1])] for i in idx])
-        )
+        """uint8 [B, H, W, 3], or [B, H, W, 6] (current, earlier frame) with previous_frame_steps."""
+        rows = self.ds.index[np.asarray(idx)]
+        frames = [self.ds.episodes[int(e)].images[int(k)] for e, k, _ in rows]
+        if self.previous_frame is not None:
+            earlier = self.previous_frame[np.asarray(idx)]
+            frames = [
+                np.concatenate([f, self.ds.episodes[int(e)].images[int(j)]], axis=-1)
+                for f, (e, _, _), j in zip(frames, rows, earlier, strict=True)
+            ]
+        return torch.from_numpy(np.stack(frames))
 
     def swap_instructions(
         self,
@@ -203,7 +239,8 @@ class PlannerData:
 
 
 def rotate_hue(images: torch.Tensor, angles: torch.Tensor) -> torch.Tensor:
-    """uint8 [B, H, W, 3], angles [B] (radians) -> uint8: every pixel's RGB turned by its image's
+    """uint8 [B, H, W, 3k], angles [B] (radians) -> uint8: every pixel's RGB (of each of the k
+    stacked frames) turned by its image's
     angle about the grey axis (Rodrigues' rotation), so greys stay grey and a red bar becomes
     orange, purple or teal. Why: on a task whose instruction names no colour (crawl's bar) the
     colour is a nuisance; trained on four colours, the planner missed a bar of a held-out one."""
@@ -211,12 +248,15 @@ def rotate_hue(images: torch.Tensor, angles: torch.Tensor) -> torch.Tensor:
     cross = torch.tensor([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
     cos, sin = angles.cos()[:, None, None], angles.sin()[:, None, None]
     turn = cos * torch.eye(3) + sin * cross + (1 - cos) * torch.outer(k, k)  # [B, 3, 3]
-    out = torch.einsum("bhwc,bdc->bhwd", images.float(), turn)
+    b, h, w, c = images.shape
+    rgb = images.float().reshape(b, h, w, c // 3, 3)
+    out = torch.einsum("bhwfc,bdc->bhwfd", rgb, turn).reshape(b, h, w, c)
     return out.round().clamp(0, 255).to(torch.uint8)
 
 
 def augment_images(images: torch.Tensor, gen: torch.Generator | None = None, shift: int = 4) -> torch.Tensor:
-    """Random translation (pad + crop) and brightness/contrast jitter, uint8 in and out."""
+    """Random translation (pad + crop) and brightness/contrast jitter, uint8 in and out; the
+    stacked frames of one image ([B, H, W, 3k]) get the same shift and jitter."""
     b, h, w, _ = images.shape
     padded = torch.nn.functional.pad(images.permute(0, 3, 1, 2).float(), (shift,) * 4, mode="replicate")
     dx = torch.randint(0, 2 * shift + 1, (b,), generator=gen)

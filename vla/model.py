@@ -79,6 +79,14 @@ class VLAConfig:
     # a colour it never saw; the map is computed the same way for every colour, so "go where
     # the map lights up" carries over to unseen_visual's colours (BENCHMARKS.md, "A colour map").
     colour_match: bool = False
+    # > 0: the image encoder also reads the frame this many control steps before the current
+    # one, as three more channels holding the difference (current - earlier). Why: in one
+    # frame a rolling ball shows only as its displacement from where it rested; a planner
+    # that saw one frame stopped for a ball at rest (which then never rolled) or stood after
+    # it had passed (BENCHMARKS.md, "A second frame"). The dataset's frames must lie this many
+    # steps apart (tasks.collect --image-every); the closed loop renders the earlier frame
+    # for every query (`tasks.loop`), with the current one repeated where none exists yet.
+    previous_frame_steps: int = 0
     dropout: float = 0.0
 
     def __post_init__(self) -> None:
@@ -103,6 +111,13 @@ class VLAConfig:
             raise ValueError("colour_match: true needs text_encoder: minilm+colour (it reads the named colour's RGB)")
         if self.image_pool not in ("avg", "max"):
             raise ValueError(f"image_pool must be 'avg' or 'max', got {self.image_pool!r}")
+        if self.previous_frame_steps < 0:
+            raise ValueError(f"previous_frame_steps must be >= 0, got {self.previous_frame_steps}")
+
+    @property
+    def image_channels(self) -> int:
+        """Channels of the uint8 images the model reads: RGB, then the earlier frame's RGB."""
+        return 6 if self.previous_frame_steps else 3
 
     @property
     def prefix_len(self) -> int:
@@ -130,6 +145,10 @@ def colour_match_map(images: torch.Tensor, rgb: torch.Tensor, named: torch.Tenso
 class ImageEncoder(nn.Module):
     """uint8 [B, H, W, 3] (+ instruction embedding) -> [B, side*side, hidden] tokens.
 
+    With `motion`, uint8 [B, H, W, 6]: the current frame, then an earlier one; the encoder
+    reads the current frame and the difference (current - earlier), which is zero wherever
+    nothing moved.
+
     With `film_dim` > 0 every conv stage is FiLM-conditioned on the instruction (per-channel
     scale and shift from the text embedding; Perez et al. 2018, as in RT-1's image
     tokenizer): the instruction decides which colours and shapes the image tokens keep.
@@ -140,14 +159,22 @@ class ImageEncoder(nn.Module):
     """
 
     def __init__(
-        self, hidden: int, side: int, film_dim: int = 0, pool: str = "avg", colour_match: bool = False
+        self,
+        hidden: int,
+        side: int,
+        film_dim: int = 0,
+        pool: str = "avg",
+        colour_match: bool = False,
+        motion: bool = False,
     ) -> None:
         super().__init__()
         chans = (32, 64, 128)
-        self.colour_match = colour_match  # a 4th input channel from the text's named colour (vla.text)
+        self.colour_match = colour_match  # one more input channel from the text's named colour (vla.text)
+        self.motion = motion  # three more: current - earlier frame
+        self.in_channels = 6 if motion else 3
         self.convs = nn.ModuleList(
             [
-                nn.Conv2d(3 + int(colour_match), chans[0], 5, stride=2, padding=2),
+                nn.Conv2d(3 + 3 * int(motion) + int(colour_match), chans[0], 5, stride=2, padding=2),
                 nn.Conv2d(chans[0], chans[1], 3, stride=2, padding=1),
                 nn.Conv2d(chans[1], chans[2], 3, stride=2, padding=1),
             ]
@@ -162,14 +189,25 @@ class ImageEncoder(nn.Module):
         self.pos = nn.Parameter(torch.zeros(side * side, hidden))
 
     def forward(self, images: torch.Tensor, text: torch.Tensor | None = None) -> torch.Tensor:
-        x = images.permute(0, 3, 1, 2).float() / 127.5 - 1.0
+        if images.shape[-1] != self.in_channels:
+            raise ValueError(
+                f"this image encoder reads {self.in_channels} channels per pixel "
+                f"({'current + earlier frame' if self.motion else 'RGB'}), got images of shape {tuple(images.shape)}"
+            )
+        frames = images.permute(0, 3, 1, 2).float()
+        x = frames[:, :3] / 127.5 - 1.0
+        if self.motion:
+            x = torch.cat([x, (frames[:, :3] - frames[:, 3:]) / 127.5], dim=1)
+        images = images[..., :3]
         if self.colour_match:
             if text is None:
                 raise ValueError("this image encoder matches the named colour: pass the instruction embedding")
             match = colour_match_map(images, *named_colour(text))
+            x = torch.cat([x, 2.0 * match[:, None] - 1.0], dim=1)
+        if x.shape[1] != 3:
             # channels-last: PyTorch's CPU conv has a fast path for 3 input channels only; a
             # 4-channel input otherwise takes the slow one (training step 1.6 times longer)
-            x = torch.cat([x, 2.0 * match[:, None] - 1.0], dim=1).contiguous(memory_format=torch.channels_last)
+            x = x.contiguous(memory_format=torch.channels_last)
         for k, conv in enumerate(self.convs):
             x = conv(x)
             if self.film is not None:
@@ -196,6 +234,7 @@ class VLAModel(nn.Module):
             film_dim=cfg.text_dim if cfg.film else 0,
             pool=cfg.image_pool,
             colour_match=cfg.colour_match,
+            motion=bool(cfg.previous_frame_steps),
         )
         self.text_proj = nn.Sequential(nn.Linear(cfg.text_dim, h), nn.GELU(), nn.Linear(h, h))
         if cfg.image_summary:

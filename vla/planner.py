@@ -2,6 +2,8 @@
 
 planner = load_planner("quart-online-10")
 commands, info = planner.act_raw(image, instruction, proprio)   # [N, 12] physical units
+commands, info = planner.act_raw(image, instruction, proprio, previous_image=earlier)
+    # a planner with `previous_frame_steps` > 0 also reads the frame that many steps earlier
 info["tokens"], info["wall_time_s"], info["prefill_s"], info["decode_s"]
 """
 
@@ -110,14 +112,25 @@ class Planner:
         steps = self.latency_steps if self.latency_steps is not None else int(self.info.get("target_shift_steps", 0))
         return torch.tensor([steps], device=self.device)
 
+    @property
+    def previous_frame_steps(self) -> int:
+        """How many control steps before the current frame the earlier frame it reads lies (0: none)."""
+        return self.model.cfg.previous_frame_steps
+
     @torch.no_grad()
-    def act_raw(self, image: np.ndarray, instruction: str, proprio: np.ndarray) -> tuple[np.ndarray, dict]:
+    def act_raw(
+        self, image: np.ndarray, instruction: str, proprio: np.ndarray, previous_image: np.ndarray | None = None
+    ) -> tuple[np.ndarray, dict]:
+        """`previous_image`: the frame `previous_frame_steps` earlier, for a planner that reads
+        one (None: there is none yet, the current frame stands in); ignored by the others."""
         t0 = time.perf_counter()
+        size = self.model.cfg.image_size
+        for name, frame in (("image", image), ("previous_image", previous_image)):
+            if frame is not None and np.shape(frame) != (size, size, 3):
+                raise ValueError(f"{name} must be {size}x{size}x3, got {tuple(np.shape(frame))}")
+        if self.previous_frame_steps:
+            image = np.concatenate([image, image if previous_image is None else previous_image], axis=-1)
         img = torch.as_tensor(np.asarray(image), device=self.device)[None]
-        if img.shape[1:] != (self.model.cfg.image_size, self.model.cfg.image_size, 3):
-            raise ValueError(
-                f"image must be {self.model.cfg.image_size}x{self.model.cfg.image_size}x3, got {tuple(img.shape[1:])}"
-            )
         text = self.text.encode([instruction]).to(self.device)
         prop = torch.as_tensor(np.asarray(proprio, dtype=np.float32), device=self.device)[None]
         timings: dict[str, float] = {}
@@ -135,7 +148,7 @@ class Planner:
         return commands, info
 
     def act(self, obs: dict[str, Any], task=None) -> tuple[np.ndarray, dict]:
-        return self.act_raw(obs["image"], obs["instruction"], obs["proprio"])
+        return self.act_raw(obs["image"], obs["instruction"], obs["proprio"], obs.get("previous_image"))
 
 
 # files written before the image encoder became FiLM-able named its layers net.<i>

@@ -319,7 +319,15 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
     extra = [(root, *episode_split(root, tc.val_fraction, tc.seed)) for root in tc.extra_data]
     only = tc.tasks or None
     # the same roots, tasks and label shift for both; `extra` holds (root, train, val) episodes
-    load = partial(PlannerData, tc.data, vocab, text, tasks=only, target_shift=tc.target_shift_steps)
+    load = partial(
+        PlannerData,
+        tc.data,
+        vocab,
+        text,
+        tasks=only,
+        target_shift=tc.target_shift_steps,
+        previous_frame_steps=cfg.model.previous_frame_steps,
+    )
     variants = COLOUR_VARIANTS if tc.colour_synonyms > 0 else 0
     train_data = load(episodes=train_eps, extra=tuple((r, t) for r, t, _ in extra), colour_variants=variants)
     val_data = load(episodes=val_eps, extra=tuple((r, v) for r, _, v in extra if v)) if val_eps else train_data
