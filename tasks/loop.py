@@ -16,11 +16,15 @@ time for `measured`), then after every query that query's latency. A latency-rea
 A planner with `previous_frame_steps` = k > 0 (`vla`, `model.previous_frame_steps`) also gets
 `obs["previous_image"]`, the egocentric frame k steps before the query (the current frame
 in the first k steps). Rendering is what costs, so the loop renders only the frames a query
-can ask for: once an answer is pending, every step from k before its arrival on.
+will ask for: an answer due in at least k steps has its next query's earlier frame rendered
+k steps before it arrives; one due sooner (queries closer than k steps apart) has every step
+rendered. Only where the answers' delay drops below k steps from one query to the next
+(`measured` latency) is the frame then missing; the newest older one stands in.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -98,8 +102,9 @@ def run_episode(
     if expect is not None:
         expect(float(latency({"tokens": getattr(planner, "tokens_per_query", 0), "wall_time_s": 0.0})))
     lag = int(getattr(planner, "previous_frame_steps", 0) or 0)
-    frames: dict[int, np.ndarray] = {}  # step -> egocentric frame, kept for the next query's earlier frame
-    render_from = 0  # with lag > 0: the first step whose frame the next query may need
+    frames: dict[int, np.ndarray] = {}  # step -> egocentric frame, kept for the queries' earlier frames
+    render_at = -1  # with lag > 0: the step whose frame the next query will ask for
+    render_every = True  # ... or every step, while answers come less than lag steps apart
     queue: list[np.ndarray] = []
     pending: tuple[float, np.ndarray] | None = None
     last_command = cmds.make_command("trot")
@@ -124,20 +129,21 @@ def run_episode(
         if pending is not None and t + 1e-9 >= pending[0]:
             queue, pending = list(pending[1]), None  # a fresh answer replaces what is left of the old chunk
             arrivals.append(t)
-        if lag and step >= render_from and task.render_images:
+        if lag and task.render_images and (render_every or step == render_at or pending is None):
             frames[step] = obs["image"]
         if pending is None:  # the next query starts as soon as the previous answer has arrived
             if lag and task.render_images:
-                obs["previous_image"] = frames[step - lag] if step >= lag else obs["image"]
+                obs["previous_image"] = _earlier_frame(frames, step - lag, obs["image"])
             commands, qinfo = planner.act(obs, task)
             commands = np.atleast_2d(np.asarray(commands, dtype=np.float64))
             if commands.shape[-1] != cmds.COMMAND_DIM or commands.shape[0] < 1:
                 raise ValueError(f"planner {planner.name!r} returned commands of shape {commands.shape}")
             delay = max(0.0, float(latency(qinfo)))
             pending = (t + delay, commands)
-            if lag:  # the next query comes at the answer's arrival: keep the frames from k before it
-                render_from = step + int(delay / LC.CONTROL_DT + 1e-6) - lag - 1
-                frames = {s: f for s, f in frames.items() if s >= min(render_from, step - lag)}
+            if lag:  # the next query comes at the answer's arrival, `due` steps on
+                due = max(0, math.ceil(delay / LC.CONTROL_DT - 1e-6))
+                render_every, render_at = due < lag, step + due - lag
+                frames = {s: f for s, f in frames.items() if s >= step - lag}
             if expect is not None:
                 expect(delay)
             queries += 1
@@ -195,6 +201,14 @@ def run_episode(
         arrival_times=arrivals,
         record=rec,
     )
+
+
+def _earlier_frame(frames: dict[int, np.ndarray], want: int, current: np.ndarray) -> np.ndarray:
+    """The frame rendered at step `want`; else the newest one before it; else (none yet) `current`."""
+    if want in frames:
+        return frames[want]
+    older = [s for s in frames if s < want]
+    return frames[max(older)] if older else current
 
 
 class ExpertPlanner:

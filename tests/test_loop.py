@@ -252,10 +252,9 @@ def test_loop_tells_the_planner_its_latency(walker):
 class FramePlanner(FakePlanner):
     """Reads an earlier frame `previous_frame_steps` back; records what each query got."""
 
-    previous_frame_steps = 5
-
-    def __init__(self, chunk=10):
+    def __init__(self, chunk=10, lag=5):
         super().__init__(chunk)
+        self.previous_frame_steps = lag
         self.seen = []
 
     def act(self, obs, task):
@@ -263,8 +262,8 @@ class FramePlanner(FakePlanner):
         return super().act(obs, task)
 
 
-@pytest.mark.parametrize("latency_s", [0.0, 0.04, 0.2, 0.5])
-def test_loop_hands_a_frame_reader_the_frame_k_steps_back(walker, latency_s, monkeypatch):
+@pytest.mark.parametrize("lag,latency_s", [(5, 0.0), (5, 0.04), (5, 0.2), (5, 0.5), (10, 0.2), (10, "mixed")])
+def test_loop_hands_a_frame_reader_the_frame_k_steps_back(walker, lag, latency_s, monkeypatch):
     task = make_task("go_to", seed=0, walker=walker, image_size=8)
     renders = []
 
@@ -275,11 +274,19 @@ def test_loop_hands_a_frame_reader_the_frame_k_steps_back(walker, latency_s, mon
 
     task.reset(0)  # builds the world, whose class every later reset's world shares
     monkeypatch.setattr(type(task.world), "render", render)
-    planner = FramePlanner(10)
-    res = run_episode(task, planner, seed=0, latency=lambda info: latency_s, max_steps=80)
+    planner = FramePlanner(10, lag)
+    delays = iter([0.3, 0.3, 0.06, 0.3, 0.06] * 20)  # "mixed": an answer due sooner than lag steps
+    latency = (lambda info: next(delays)) if latency_s == "mixed" else (lambda info: latency_s)
+    res = run_episode(task, planner, seed=0, latency=latency, max_steps=80)
     query_steps = [int(round(t / 0.02)) for t in res.query_times]
     assert [now for now, _ in planner.seen] == query_steps
-    assert [prev for _, prev in planner.seen] == [s - 5 if s >= 5 else s for s in query_steps]
-    # only the frames a query can ask for are rendered: 6 or 7 per query when answers are slow
-    if latency_s >= 0.2:
-        assert len(renders) <= 7 * len(query_steps) < 80
+    earlier = [prev for _, prev in planner.seen]
+    wanted = [s - lag if s >= lag else s for s in query_steps]
+    if latency_s == "mixed":  # where a short delay follows a long one, the newest older frame stands in
+        assert all(w - lag <= e <= w for e, w in zip(earlier, wanted, strict=True)) and earlier != query_steps
+        assert sum(e == w for e, w in zip(earlier, wanted, strict=True)) >= len(wanted) - 4
+    else:
+        assert earlier == wanted
+    # only the frames a query asks for are rendered: the current and the earlier one when answers are slow
+    if latency_s != "mixed" and latency_s >= 0.2:
+        assert len(renders) <= 2 * len(query_steps)
