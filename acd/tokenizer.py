@@ -71,18 +71,22 @@ class ACDTokenizer:
         return self.model.indices_to_tokens(indices)
 
     @torch.no_grad()
-    def decode(self, tokens: torch.Tensor | np.ndarray) -> torch.Tensor:
-        """LongTensor [B, C * N_q] -> [B, N, 12] physical commands (discrete dims snapped)."""
+    def decode(self, tokens: torch.Tensor | np.ndarray, checked: bool = False) -> torch.Tensor:
+        """LongTensor [B, C * N_q] -> [B, N, 12] physical commands (discrete dims snapped).
+
+        `checked`: the caller has already checked the tokens' shape and range (`vla.actions`
+        does, per position): skip the checks here, which are a tenth of a decode's time."""
         t = torch.as_tensor(tokens, device=self.device)
-        if t.dtype not in (torch.int64, torch.int32, torch.int16, torch.uint8):
-            raise ValueError(f"tokens must be integers, got {t.dtype}")
+        if not checked:
+            if t.dtype not in (torch.int64, torch.int32, torch.int16, torch.uint8):
+                raise ValueError(f"tokens must be integers, got {t.dtype}")
+            if t.ndim != 2 or t.shape[1] != self.tokens_per_chunk:
+                raise ValueError(f"tokens must have shape [B, {self.tokens_per_chunk}], got {tuple(t.shape)}")
+            if bool(((t < 0) | (t >= self.codebook_size)).any()):
+                raise ValueError(
+                    f"token ids must be in [0, {self.codebook_size}); got range [{int(t.min())}, {int(t.max())}]"
+                )
         t = t.long()
-        if t.ndim != 2 or t.shape[1] != self.tokens_per_chunk:
-            raise ValueError(f"tokens must have shape [B, {self.tokens_per_chunk}], got {tuple(t.shape)}")
-        if bool(((t < 0) | (t >= self.codebook_size)).any()):
-            raise ValueError(
-                f"token ids must be in [0, {self.codebook_size}); got range [{int(t.min())}, {int(t.max())}]"
-            )
         zq = self.model.lookup(self.model.tokens_to_indices(t))
         x = self.denormalize(self.model.decode_latent(zq))
         return torch.as_tensor(cmds.snap_discrete(x.cpu().numpy()), dtype=torch.float32, device=self.device)

@@ -48,7 +48,7 @@ def test_acd_round_trip_inside_the_vocab():
     x = torch.tensor(cmds.denormalize(np.zeros((3, 10, 12))), dtype=torch.float32)
     ids = v.encode(x)
     assert ids.shape == (3, 4)
-    torch.testing.assert_close(v.decode(ids), v.tok.decode(ids - v._offsets()))
+    torch.testing.assert_close(v.decode(ids), v.tok.decode(ids - v._offset_ids))
     with pytest.raises(ValueError, match="allowed range"):
         v.decode(torch.tensor([[0, 0, 0, 0]]))  # position 1 must be in codebook 1's range
 

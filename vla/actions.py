@@ -106,16 +106,17 @@ class ACDVocab(_Vocab):
         q = position % self.nq
         return q * self.K, (q + 1) * self.K
 
-    def _offsets(self) -> torch.Tensor:
+    @cached_property
+    def _offset_ids(self) -> torch.Tensor:
         return (torch.arange(self.tokens_per_query) % self.nq) * self.K
 
     def encode(self, chunks: torch.Tensor) -> torch.Tensor:
-        return self.tok.encode(chunks).cpu() + self._offsets()
+        return self.tok.encode(chunks).cpu() + self._offset_ids
 
     def decode(self, ids: torch.Tensor) -> torch.Tensor:
         ids = torch.as_tensor(ids).long().cpu()
         self.check(ids)
-        return self.tok.decode(ids - self._offsets()).cpu()
+        return self.tok.decode(ids - self._offset_ids, checked=True).cpu()
 
 
 def make_vocab(variant: str, tokenizer_source=None):

@@ -82,6 +82,10 @@ class Planner:
 
     def __init__(self, model: VLAModel, vocab, device: str = "cpu", text_encoder=None) -> None:
         self.model = model.to(device).eval()
+        if model.image.in_channels + int(model.image.colour_match) != 3:
+            # the encoder feeds its convs channels-last then (see ImageEncoder.forward); weights in
+            # the same layout spare a conversion per call (0.08 ms of a query on the CPU)
+            model.image.to(memory_format=torch.channels_last)
         self.vocab = vocab
         self.device = torch.device(device)
         self.name = model.cfg.variant
