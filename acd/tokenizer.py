@@ -75,7 +75,7 @@ class ACDTokenizer:
         """LongTensor [B, C * N_q] -> [B, N, 12] physical commands (discrete dims snapped).
 
         `checked`: the caller has already checked the tokens' shape and range (`vla.actions`
-        does, per position): skip the checks here, which are a tenth of a decode's time."""
+        does, per position): skip the same checks here, on the planner's every query."""
         t = torch.as_tensor(tokens, device=self.device)
         if not checked:
             if t.dtype not in (torch.int64, torch.int32, torch.int16, torch.uint8):

@@ -826,7 +826,6 @@ def test_previous_frame_rides_along_as_three_more_channels(tmp_path):
 
 def test_motion_encoder_reads_the_difference_of_the_two_frames():
     cfg = VLAConfig(variant="quart", hidden=32, layers=1, heads=2, mlp=64, previous_frame_steps=5)
-    assert VLAConfig(variant="quart").image_channels == 3 and cfg.image_channels == 6
     with pytest.raises(ValueError, match="previous_frame_steps"):
         VLAConfig(previous_frame_steps=-1)
     torch.manual_seed(0)

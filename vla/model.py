@@ -83,9 +83,11 @@ class VLAConfig:
     # one, as three more channels holding the difference (current - earlier). Why: in one
     # frame a rolling ball shows only as its displacement from where it rested; a planner
     # that saw one frame stopped for a ball at rest (which then never rolled) or stood after
-    # it had passed (BENCHMARKS.md, "A second frame"). The dataset's frames must lie this many
-    # steps apart (tasks.collect --image-every); the closed loop renders the earlier frame
-    # for every query (`tasks.loop`), with the current one repeated where none exists yet.
+    # it had passed. Tried with 10 in the eighteenth session and not shipped: 7-10% lower
+    # validation error, a worse closed loop (BENCHMARKS.md, "A second frame"). It must be a
+    # multiple of the dataset's frame spacing (tasks.collect --image-every); the closed loop
+    # renders the earlier frame for every query (`tasks.loop`), the current one standing in
+    # where none exists yet.
     previous_frame_steps: int = 0
     dropout: float = 0.0
 
@@ -113,11 +115,6 @@ class VLAConfig:
             raise ValueError(f"image_pool must be 'avg' or 'max', got {self.image_pool!r}")
         if self.previous_frame_steps < 0:
             raise ValueError(f"previous_frame_steps must be >= 0, got {self.previous_frame_steps}")
-
-    @property
-    def image_channels(self) -> int:
-        """Channels of the uint8 images the model reads: RGB, then the earlier frame's RGB."""
-        return 6 if self.previous_frame_steps else 3
 
     @property
     def prefix_len(self) -> int:
