@@ -119,3 +119,28 @@ def test_noisy_collection_records_clean_labels(tmp_path):
     cmd = C.make_command("trot", vx=0.5)
     assert np.array_equal(n1(cmd), n2(cmd)) and not np.array_equal(n1(cmd), cmd)
     assert np.array_equal(CommandNoise(0.0, 5)(cmd), cmd)
+
+
+def test_bar_waits_counts_the_expert_standing_before_the_bar(tmp_path):
+    import sys
+
+    sys.path.insert(0, "scripts")
+    from bar_waits import bar_waits
+
+    def kind(seed):
+        task = make_task("go_avoid", "seen", seed, render=False)
+        task.generate()
+        return task.layout["kind"]
+
+    seed = next(s for s in range(100) if kind(s) == "sliding_bar")
+    path = fake_episode(tmp_path, "go_avoid", seed, steps=200)  # commands: vx = step index, position 0
+    with np.load(path) as z:
+        arrays = {k: z[k] for k in z.files if k != "meta"}
+    arrays["commands"][:, 0] = np.where(np.arange(200) < 100, 0.0, 0.7)  # stands for 2 s, then walks
+    from tasks.dataset import read_meta
+
+    write_episode(path, arrays, read_meta(path))
+    out = bar_waits(tmp_path)
+    assert out["episodes"] == 1
+    assert (100 - 26) * 0.02 - 1e-9 <= out["standing_s"] <= (100 - 25) * 0.02 + 1e-9  # the first 0.5 s does not count
+    assert 0 <= out["standing_bar_aside_s"] <= out["standing_s"]
