@@ -39,12 +39,10 @@ def main(argv: list[str] | None = None) -> None:
     def keep(task, command, obs, event):
         t = round(task.world.time, 2)
         if t in wanted:
-            snaps[t] = (
-                obs["image"].copy(),
-                np.array(obs["proprio"]),
-                obs["instruction"],
-                task.robot_xy_yaw()[0].copy(),
-            )
+            where = task.robot_xy_yaw()[0].copy()
+            if hasattr(task, "obstacle_state"):  # go_avoid: how far the obstacle is to the side, executed vx
+                where = np.array([*where, task.obstacle_state()[0][1] - where[1], command[0]])
+            snaps[t] = (obs["image"].copy(), np.array(obs["proprio"]), obs["instruction"], where)
 
     task = make_task(args.task, "seen", args.seed)
     steps = int(round(max(wanted) / 0.02)) + 2
@@ -61,8 +59,9 @@ def main(argv: list[str] | None = None) -> None:
         img, prop, _, xy = snaps[round(t, 2)]
         mixed = prop.copy()
         mixed[BODY] = walk_prop[BODY]
+        side = f", obstacle {xy[2]:+.2f} m aside, executing vx {xy[3]:.2f}" if len(xy) > 2 else ""
         print(
-            f"  at {t} s (x {xy[0]:.2f} m): as is vx {vx(img, prop):.2f}; with the walking body state "
+            f"  at {t} s (x {xy[0]:.2f} m{side}): as is vx {vx(img, prop):.2f}; with the walking body state "
             f"{vx(img, mixed):.2f}; the walking image with this body state {vx(walk_img, prop):.2f}"
         )
 
