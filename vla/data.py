@@ -120,14 +120,14 @@ class PlannerData:
     def images(self, idx: np.ndarray) -> torch.Tensor:
         """uint8 [B, H, W, 3], or [B, H, W, 6] (current, earlier frame) with previous_frame_steps."""
         rows = self.ds.index[np.asarray(idx)]
-        frames = [self.ds.episodes[int(e)].images[int(k)] for e, k, _ in rows]
+        frames = np.stack([self.ds.episodes[int(e)].images[int(k)] for e, k, _ in rows])
         if self.previous_frame is not None:
             earlier = self.previous_frame[np.asarray(idx)]
-            frames = [
-                np.concatenate([f, self.ds.episodes[int(e)].images[int(j)]], axis=-1)
-                for f, (e, _, _), j in zip(frames, rows, earlier, strict=True)
-            ]
-        return torch.from_numpy(np.stack(frames))
+            before = np.stack(
+                [self.ds.episodes[int(e)].images[int(j)] for (e, _, _), j in zip(rows, earlier, strict=True)]
+            )
+            frames = np.concatenate([frames, before], axis=-1)
+        return torch.from_numpy(frames)
 
     def swap_instructions(
         self,

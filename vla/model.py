@@ -169,9 +169,13 @@ class ImageEncoder(nn.Module):
         self.colour_match = colour_match  # one more input channel from the text's named colour (vla.text)
         self.motion = motion  # three more: current - earlier frame
         self.in_channels = 6 if motion else 3
+        conv_in = 3 + 3 * int(motion) + int(colour_match)
+        # channels-last past 3 conv inputs: PyTorch's CPU conv has a fast path for 3 input
+        # channels only; a 4-channel input otherwise takes the slow one (training step 1.6x longer)
+        self.channels_last = conv_in != 3
         self.convs = nn.ModuleList(
             [
-                nn.Conv2d(3 + 3 * int(motion) + int(colour_match), chans[0], 5, stride=2, padding=2),
+                nn.Conv2d(conv_in, chans[0], 5, stride=2, padding=2),
                 nn.Conv2d(chans[0], chans[1], 3, stride=2, padding=1),
                 nn.Conv2d(chans[1], chans[2], 3, stride=2, padding=1),
             ]
@@ -201,9 +205,7 @@ class ImageEncoder(nn.Module):
                 raise ValueError("this image encoder matches the named colour: pass the instruction embedding")
             match = colour_match_map(images, *named_colour(text))
             x = torch.cat([x, 2.0 * match[:, None] - 1.0], dim=1)
-        if x.shape[1] != 3:
-            # channels-last: PyTorch's CPU conv has a fast path for 3 input channels only; a
-            # 4-channel input otherwise takes the slow one (training step 1.6 times longer)
+        if self.channels_last:
             x = x.contiguous(memory_format=torch.channels_last)
         for k, conv in enumerate(self.convs):
             x = conv(x)

@@ -82,9 +82,8 @@ class Planner:
 
     def __init__(self, model: VLAModel, vocab, device: str = "cpu", text_encoder=None) -> None:
         self.model = model.to(device).eval()
-        if model.image.in_channels + int(model.image.colour_match) != 3:
-            # the encoder feeds its convs channels-last then (see ImageEncoder.forward); weights in
-            # the same layout spare a conversion per call (0.08 ms of a query on the CPU)
+        if model.image.channels_last:
+            # weights in the layout the encoder feeds its convs spare a conversion per call
             model.image.to(memory_format=torch.channels_last)
         self.vocab = vocab
         self.device = torch.device(device)
