@@ -2,6 +2,7 @@
 
     python -m tasks.collect --out data/quard --tasks all --splits seen --episodes 100 [--workers 2]
                             [--image-size 64] [--image-every 5] [--video 2] [--noise 1.0 --seed-base 1000]
+                            [--hesitate 3.0]
 
 Episodes run in worker processes (both cores by default), each written atomically; a
 re-run with the same arguments resumes: finished (task, split, seed) triples are skipped,
@@ -14,6 +15,10 @@ scale uniformly from [0, S]) while the
 episode records the expert's clean command as ``commands`` (the executed one as
 ``executed``, and the planner-visible proprioception holds the executed one). Use a
 separate ``--seed-base`` for noisy episodes so that they add to a clean dataset.
+
+``--hesitate S`` adds recovery data for stopping: the first time the expert walks on after
+a stop, the robot keeps standing for a drawn 0 to S seconds while the label already says
+"walk on" (`tasks.experts.Hesitation`).
 """
 
 from __future__ import annotations
@@ -43,7 +48,7 @@ def parse_list(value: str, allowed: tuple[str, ...] | list[str], what: str) -> l
     return items
 
 
-def _init_worker(walker: str | None, image_size: int, noise: float = 0.0) -> None:
+def _init_worker(walker: str | None, image_size: int, noise: float = 0.0, hesitate: float = 0.0) -> None:
     import torch
 
     from locomotion import load_walker
@@ -52,6 +57,7 @@ def _init_worker(walker: str | None, image_size: int, noise: float = 0.0) -> Non
     _WORKER["walker"] = load_walker(walker)
     _WORKER["image_size"] = image_size
     _WORKER["noise"] = noise
+    _WORKER["hesitate"] = hesitate
 
 
 def collect_one(job: tuple[str, str, int, int, str, bool]) -> dict:
@@ -59,7 +65,7 @@ def collect_one(job: tuple[str, str, int, int, str, bool]) -> dict:
     task = make_task(task_name, split, seed, image_size=_WORKER["image_size"], walker=_WORKER["walker"])
     recorder = VideoRecorder() if video else None
     t0 = time.time()
-    expert = ExpertPlanner(noise=_WORKER["noise"])
+    expert = ExpertPlanner(noise=_WORKER["noise"], hesitate=_WORKER["hesitate"])
     res = run_episode(task, expert, seed, image_every=image_every, on_step=recorder)
     rec = res.record
     # the label is the expert's clean command, clipped into range as the walker would
@@ -89,6 +95,8 @@ def collect_one(job: tuple[str, str, int, int, str, bool]) -> dict:
         "image_size": _WORKER["image_size"],
         "noise": _WORKER["noise"],
         "noise_scale": expert.noise.scale,  # this episode's draw from [0, noise]
+        "hesitate": _WORKER["hesitate"],
+        "hesitation_s": expert.hesitation.total_s,  # this episode's standing added after stops
         "referent_xy": [float(v) for v in task.referent_xy()],  # what the instruction names (privileged)
         "version": FORMAT_VERSION,
     }
@@ -119,6 +127,7 @@ def collect(
     video: int = 0,
     progress: bool = True,
     noise: float = 0.0,
+    hesitate: float = 0.0,
 ) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     done = {(e["task"], e["split"], e["seed"]) for e in load_manifest(out)}
@@ -138,7 +147,7 @@ def collect(
         jobs,
         workers,
         _init_worker,
-        (walker, image_size, noise),
+        (walker, image_size, noise, hesitate),
         desc="collect",
         progress=progress,
         postfix=lambda rs: f"success={sum(r['success'] for r in rs)}/{len(rs)}",
@@ -170,10 +179,13 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--walker", default=None)
     parser.add_argument("--video", type=int, default=0, help="write mp4s of the first K episodes per task/split")
     parser.add_argument("--noise", type=float, default=0.0, help="DART-style command noise scale (0 = clean expert)")
+    parser.add_argument(
+        "--hesitate", type=float, default=0.0, help="max seconds the robot keeps standing after the expert walks on"
+    )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
-    if args.noise < 0:
-        raise SystemExit("--noise must be >= 0")
+    if args.noise < 0 or args.hesitate < 0:
+        raise SystemExit("--noise and --hesitate must be >= 0")
     tasks = parse_list(args.tasks, list(TASKS), "task(s)")
     splits = parse_list(args.splits, SPLITS, "split(s)")
     stats = collect(
@@ -189,6 +201,7 @@ def main(argv: list[str] | None = None) -> None:
         args.video,
         progress=not args.json,
         noise=args.noise,
+        hesitate=args.hesitate,
     )
     print(json.dumps(stats) if args.json else "\n".join(f"{k:>18}: {v}" for k, v in stats.items()))
 

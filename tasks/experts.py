@@ -276,6 +276,61 @@ class CommandNoise:
         return out
 
 
+class Hesitation:
+    """Executes "stand" for a while after the expert decides to walk on (recovery data for stopping).
+
+    Why: a learned planner that stops for an obstacle stops later and longer than the expert,
+    so it looks at scenes the expert never stood in: the rolling ball gone, the path clear.
+    The expert always walked on at once there, so those frames carry no label, and the
+    look-alike frames it does stand in (the sliding bar out of view, due back) say "stand":
+    the shipped quart-online-10 then stands until the episode times out (BENCHMARKS.md, "A
+    second frame"; `scripts/stand_probe.py`). With this perturbation the robot keeps standing
+    for a drawn 0 to `max_s` seconds the first time in an episode that the expert's label
+    turns from standing to walking (once: before the sliding bar, a hesitation after every
+    stop lets the bar's window close each time and the episode times out); the label stays
+    the expert's "walk on", so the data shows what to do after standing too long (DART's
+    idea, applied to the stop; Laskey et al., 2017).
+
+    Standing: the label's planar speed |vx| + |vy| below `STAND_SPEED` for at least
+    `MIN_STAND_S`. While hesitating the executed command is the label with vx = vy = 0 (its
+    turn, gait and posture kept). Seeded per episode.
+    """
+
+    STAND_SPEED = 0.1  # m/s
+    MIN_STAND_S = 0.3
+
+    def __init__(self, max_s: float, seed: int) -> None:
+        if max_s < 0:
+            raise ValueError(f"hesitation must be >= 0 s, got {max_s}")
+        self.max_s = max_s
+        self.rng = np.random.default_rng([seed, 0x5717])
+        self.stood_since: float | None = None
+        self.hold_until = -np.inf
+        self.count = 0  # hesitations in this episode (0 or 1)
+        self.total_s = 0.0
+
+    def __call__(self, label: np.ndarray, executed: np.ndarray, now: float) -> np.ndarray:
+        """The command to execute at sim time `now` for the expert's `label` (`executed`: after other noise)."""
+        if self.max_s == 0:
+            return executed
+        standing = abs(label[cmds.IDX["vx"]]) + abs(label[cmds.IDX["vy"]]) < self.STAND_SPEED
+        if standing:
+            if self.stood_since is None:
+                self.stood_since = now
+        elif self.stood_since is not None:
+            if now - self.stood_since >= self.MIN_STAND_S - 1e-9 and self.count == 0:
+                wait = float(self.rng.uniform(0.0, self.max_s))
+                self.hold_until = now + wait
+                self.count += 1
+                self.total_s += wait
+            self.stood_since = None
+        if now < self.hold_until:
+            out = executed.copy()
+            out[[cmds.IDX["vx"], cmds.IDX["vy"]]] = 0.0
+            return out
+        return executed
+
+
 EXPERTS: dict[str, type[Expert]] = {
     "go_to": GoToExpert,
     "distinguish": DistinguishExpert,

@@ -219,6 +219,10 @@ class ExpertPlanner:
     episode), so the data spans clean to strongly perturbed runs; `labels` keeps the
     expert's clean commands, one per query, which is what a dataset records as the target.
 
+    With `hesitate` > 0 s the robot also keeps standing for a drawn 0 to `hesitate` seconds
+    the first time the expert walks on after a stop (`tasks.experts.Hesitation`, recovery data for
+    a planner that stops too long); the labels stay the expert's.
+
     `tokens_per_query` and `chunk` make it answer the way a learned planner of that shape
     would: each answer costs that many tokens (what a latency profile charges) and holds
     `chunk` copies of the command for the state at the query. Perfect perception, no
@@ -228,18 +232,21 @@ class ExpertPlanner:
 
     name = "expert"
 
-    def __init__(self, noise: float = 0.0, tokens_per_query: int = 0, chunk: int = 1) -> None:
+    def __init__(self, noise: float = 0.0, tokens_per_query: int = 0, chunk: int = 1, hesitate: float = 0.0) -> None:
         if tokens_per_query < 0 or chunk < 1:
             raise ValueError(f"need tokens_per_query >= 0 and chunk >= 1, got {tokens_per_query}, {chunk}")
-        from tasks.experts import CommandNoise, make_expert
+        from tasks.experts import CommandNoise, Hesitation, make_expert
 
         self._make = make_expert
         self._noise_cls = CommandNoise
+        self._hesitation_cls = Hesitation
         self.noise_scale = noise
+        self.hesitate = hesitate
         self.tokens_per_query = tokens_per_query
         self.chunk = chunk
         self.expert = None
         self.noise = None
+        self.hesitation = None
         self.labels: list[np.ndarray] = []
         self._last_query: float | None = None
 
@@ -247,6 +254,7 @@ class ExpertPlanner:
         self.expert = self._make(task.name)
         draw = float(np.random.default_rng([task.seed, 0x5CA1E]).uniform()) if self.noise_scale else 0.0
         self.noise = self._noise_cls(self.noise_scale * draw, task.seed)
+        self.hesitation = self._hesitation_cls(self.hesitate, task.seed)
         self.labels = []
         self._last_query: float | None = None
 
@@ -258,5 +266,6 @@ class ExpertPlanner:
         self._last_query = now
         label = self.expert.act(task, steps)
         self.labels.append(label)
-        commands = np.repeat(self.noise(label)[None, :], self.chunk, axis=0)
+        executed = self.hesitation(label, self.noise(label), now)
+        commands = np.repeat(executed[None, :], self.chunk, axis=0)
         return commands, {"tokens": self.tokens_per_query, "wall_time_s": 0.0}

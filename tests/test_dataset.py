@@ -121,6 +121,52 @@ def test_noisy_collection_records_clean_labels(tmp_path):
     assert np.array_equal(CommandNoise(0.0, 5)(cmd), cmd)
 
 
+def test_hesitation_holds_the_first_walk_on_after_a_stop():
+    """After >= MIN_STAND_S of a standing label, the first walk-on is executed as "stand" for the drawn time, once."""
+    from locomotion import commands as C
+    from tasks.experts import Hesitation
+
+    dt, vx, vy = 0.02, C.IDX["vx"], C.IDX["vy"]
+    walk, stand = C.make_command("trot", vx=0.6, vy=0.1, wz=0.3), C.make_command("trot", wz=0.3)
+    schedule = [walk] * 20 + [stand] * 30 + [walk] * 200 + [stand] * 30 + [walk] * 200
+    hes = Hesitation(3.0, seed=7)
+    executed = np.array([hes(label, label.copy(), i * dt) for i, label in enumerate(schedule)])
+    assert hes.count == 1 and 0.0 < hes.total_s <= 3.0
+    held = np.flatnonzero((executed[:, vx] == 0) & (np.array(schedule)[:, vx] > 0))
+    assert held[0] == 50 and np.all(np.diff(held) == 1)  # from the first walk-on, in one stretch
+    assert len(held) == pytest.approx(hes.total_s / dt, abs=1.01)
+    assert np.all(executed[held][:, vy] == 0) and np.all(executed[held][:, C.IDX["wz"]] == 0.3)  # turn kept
+    rest = np.setdiff1d(np.arange(len(schedule)), held)
+    np.testing.assert_array_equal(executed[rest], np.array(schedule)[rest])  # the second walk-on is not held
+    short = Hesitation(3.0, seed=7)  # a stop shorter than MIN_STAND_S is no stop
+    blips = [walk] * 10 + [stand] * 5 + [walk] * 50
+    assert all(np.array_equal(short(c, c, i * dt), c) for i, c in enumerate(blips)) and short.count == 0
+    assert all(np.array_equal(Hesitation(0.0, 7)(c, c, i * dt), c) for i, c in enumerate(schedule))
+    with pytest.raises(ValueError, match="hesitation"):
+        Hesitation(-1.0, 7)
+
+
+@needs_walker
+def test_hesitating_collection_keeps_the_label_walking_on(tmp_path):
+    """--hesitate on a rolling-ball episode: the robot stands on after the ball has passed, the label says walk."""
+    from locomotion import commands as C
+
+    def kind(seed):
+        task = make_task("go_avoid", "seen", seed, render=False)
+        task.generate()
+        return task.layout["kind"]
+
+    seed = next(s for s in range(2000, 2100) if kind(s) == "rolling_ball")
+    out = tmp_path / "ds"
+    collect(out, ["go_avoid"], ["seen"], 1, workers=1, image_every=10, progress=False, seed_base=seed, hesitate=3.0)
+    (entry,) = load_manifest(out)
+    assert entry["hesitate"] == 3.0 and entry["success"]
+    with np.load(out / entry["path"]) as z:
+        labels, executed = z["commands"][:, C.IDX["vx"]], z["executed"][:, C.IDX["vx"]]
+    held = (executed == 0) & (labels > 0.1)
+    assert held.sum() * 0.02 == pytest.approx(entry["hesitation_s"], abs=0.05) and held.sum() > 0
+
+
 def test_bar_waits_counts_the_expert_standing_before_the_bar(tmp_path):
     import sys
 
