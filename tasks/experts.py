@@ -80,6 +80,10 @@ class Expert:
 
     smoothing = 0.25
 
+    def walks_on_for_good(self, task: Task) -> bool:
+        """Whether a walk-on after a stop stays right however late it comes (`Hesitation` applies)."""
+        return True
+
     def __init__(self) -> None:
         self.reset()
 
@@ -204,6 +208,11 @@ class GoAvoidExpert(Expert):
     standoff = 1.0  # m before the crossing line (sliding bar)
     safety = 0.25  # extra lateral clearance to the obstacle's extent when crossing
 
+    def walks_on_for_good(self, task):
+        # the sliding bar comes back: its walk-on is a window that a hesitation closes, and
+        # standing past it, out of the bar's sight, is labelled "walk on" (BENCHMARKS.md, "Hesitation")
+        return task.layout["kind"] != "sliding_bar"
+
     def plan(self, task, priv):
         xy, yaw = self.pose(priv)
         goal = priv["target_xy"]
@@ -286,8 +295,9 @@ class Hesitation:
     the shipped quart-online-10 then stands until the episode times out (BENCHMARKS.md, "A
     second frame"; `scripts/stand_probe.py`). With this perturbation the robot keeps standing
     for a drawn 0 to `max_s` seconds the first time in an episode that the expert's label
-    turns from standing to walking (once: before the sliding bar, a hesitation after every
-    stop lets the bar's window close each time and the episode times out); the label stays
+    turns from standing to walking (once: where the obstacle comes back, a hesitation after
+    every stop lets the window close each time and the episode times out; and not at all
+    where `Expert.walks_on_for_good` says the walk-on is a window: the sliding bar); the label stays
     the expert's "walk on", so the data shows what to do after standing too long (DART's
     idea, applied to the stop; Laskey et al., 2017).
 

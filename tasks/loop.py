@@ -254,7 +254,7 @@ class ExpertPlanner:
         self.expert = self._make(task.name)
         draw = float(np.random.default_rng([task.seed, 0x5CA1E]).uniform()) if self.noise_scale else 0.0
         self.noise = self._noise_cls(self.noise_scale * draw, task.seed)
-        self.hesitation = self._hesitation_cls(self.hesitate, task.seed)
+        self.hesitation = self._hesitation_cls(self.hesitate if self.expert.walks_on_for_good(task) else 0.0, task.seed)
         self.labels = []
         self._last_query: float | None = None
 

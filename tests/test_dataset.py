@@ -146,6 +146,20 @@ def test_hesitation_holds_the_first_walk_on_after_a_stop():
         Hesitation(-1.0, 7)
 
 
+def test_no_hesitation_before_the_sliding_bar():
+    """The bar comes back: its walk-on is a window, so the expert planner does not hesitate there."""
+    from types import SimpleNamespace
+
+    from tasks.loop import ExpertPlanner
+
+    planner = ExpertPlanner(hesitate=3.0)
+    for kind, expect in (("sliding_bar", 0.0), ("rolling_ball", 3.0), ("static", 3.0)):
+        planner.reset(SimpleNamespace(name="go_avoid", seed=1, layout={"kind": kind}))
+        assert planner.hesitation.max_s == expect
+    planner.reset(SimpleNamespace(name="go_to", seed=1, layout={}))
+    assert planner.hesitation.max_s == 3.0
+
+
 @needs_walker
 def test_hesitating_collection_keeps_the_label_walking_on(tmp_path):
     """--hesitate on a rolling-ball episode: the robot stands on after the ball has passed, the label says walk."""
