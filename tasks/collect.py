@@ -96,7 +96,7 @@ def collect_one(job: tuple[str, str, int, int, str, bool]) -> dict:
         "noise": _WORKER["noise"],
         "noise_scale": expert.noise.scale,  # this episode's draw from [0, noise]
         "hesitate": _WORKER["hesitate"],
-        "hesitation_s": expert.hesitation.total_s,  # this episode's standing added after stops
+        "hesitation_s": expert.hesitation.total_s,  # the standing added after its first stop
         "referent_xy": [float(v) for v in task.referent_xy()],  # what the instruction names (privileged)
         "version": FORMAT_VERSION,
     }

@@ -80,16 +80,16 @@ class Expert:
 
     smoothing = 0.25
 
-    def walks_on_for_good(self, task: Task) -> bool:
-        """Whether a walk-on after a stop stays right however late it comes (`Hesitation` applies)."""
-        return True
-
     def __init__(self) -> None:
         self.reset()
 
     def reset(self) -> None:
         self.phase = "go"
         self._command: np.ndarray | None = None
+
+    def walks_on_for_good(self, task: Task) -> bool:
+        """Whether a walk-on after a stop stays right however late it comes (`Hesitation` applies)."""
+        return True
 
     def act(self, task: Task, steps: int = 1) -> np.ndarray:
         """The next command for the state now. `steps` > 1: the low-pass advances that many
@@ -289,17 +289,16 @@ class Hesitation:
     """Executes "stand" for a while after the expert decides to walk on (recovery data for stopping).
 
     Why: a learned planner that stops for an obstacle stops later and longer than the expert,
-    so it looks at scenes the expert never stood in: the rolling ball gone, the path clear.
-    The expert always walked on at once there, so those frames carry no label, and the
-    look-alike frames it does stand in (the sliding bar out of view, due back) say "stand":
-    the shipped quart-online-10 then stands until the episode times out (BENCHMARKS.md, "A
-    second frame"; `scripts/stand_probe.py`). With this perturbation the robot keeps standing
-    for a drawn 0 to `max_s` seconds the first time in an episode that the expert's label
-    turns from standing to walking (once: where the obstacle comes back, a hesitation after
-    every stop lets the window close each time and the episode times out; and not at all
-    where `Expert.walks_on_for_good` says the walk-on is a window: the sliding bar); the label stays
-    the expert's "walk on", so the data shows what to do after standing too long (DART's
-    idea, applied to the stop; Laskey et al., 2017).
+    so it looks at scenes the expert never stood in: go_avoid's rolling ball gone, the path
+    clear. The expert walks on at once there, so no such frame carries a label, and the
+    shipped quart-online-10 stands on until the episode times out (BENCHMARKS.md, "A second
+    frame"; `scripts/stand_probe.py`). With this perturbation the robot keeps standing for a
+    drawn 0 to `max_s` seconds the first time in an episode that the expert's label turns
+    from standing to walking; the label stays the expert's "walk on", so the data shows what
+    to do after standing too long (DART's idea, applied to the stop; Laskey et al., 2017).
+    Once per episode, and not where `Expert.walks_on_for_good` is False (the sliding bar, which
+    comes back: its walk-on is a window that a hesitation closes). Tried and not shipped: the
+    planners trained with it stood more, not less (BENCHMARKS.md, "Hesitation").
 
     Standing: the label's planar speed |vx| + |vy| below `STAND_SPEED` for at least
     `MIN_STAND_S`. While hesitating the executed command is the label with vx = vy = 0 (its
