@@ -11,6 +11,13 @@ from tasks.dataset import ChunkDataset, load_manifest, write_episode
 needs_walker = pytest.mark.skipif(not SHIPPED_WALKER.is_file(), reason="no shipped walker yet")
 
 
+def go_avoid_obstacle(seed: int) -> str:
+    """The obstacle kind of a seen go_avoid episode (layout only, no scene built)."""
+    task = make_task("go_avoid", "seen", seed, render=False)
+    task.generate()
+    return task.layout["kind"]
+
+
 def fake_episode(root, task, seed, steps=40, success=True, instruction=None):
     cmds = np.tile(np.arange(12, dtype=np.float32), (steps, 1)) + np.arange(steps, dtype=np.float32)[:, None]
     arrays = {
@@ -165,12 +172,7 @@ def test_hesitating_collection_keeps_the_label_walking_on(tmp_path):
     """--hesitate on a rolling-ball episode: the robot stands on after the ball has passed, the label says walk."""
     from locomotion import commands as C
 
-    def kind(seed):
-        task = make_task("go_avoid", "seen", seed, render=False)
-        task.generate()
-        return task.layout["kind"]
-
-    seed = next(s for s in range(2000, 2100) if kind(s) == "rolling_ball")
+    seed = next(s for s in range(2000, 2100) if go_avoid_obstacle(s) == "rolling_ball")
     out = tmp_path / "ds"
     collect(out, ["go_avoid"], ["seen"], 1, workers=1, image_every=10, progress=False, seed_base=seed, hesitate=3.0)
     (entry,) = load_manifest(out)
@@ -187,12 +189,7 @@ def test_bar_waits_counts_the_expert_standing_before_the_bar(tmp_path):
     sys.path.insert(0, "scripts")
     from bar_waits import bar_waits
 
-    def kind(seed):
-        task = make_task("go_avoid", "seen", seed, render=False)
-        task.generate()
-        return task.layout["kind"]
-
-    seed = next(s for s in range(100) if kind(s) == "sliding_bar")
+    seed = next(s for s in range(100) if go_avoid_obstacle(s) == "sliding_bar")
     path = fake_episode(tmp_path, "go_avoid", seed, steps=200)  # commands: vx = step index, position 0
     with np.load(path) as z:
         arrays = {k: z[k] for k in z.files if k != "meta"}
