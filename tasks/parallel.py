@@ -23,6 +23,7 @@ def run_jobs(
     bar = tqdm(total=len(jobs), desc=desc, unit="ep", disable=not progress)
     done: list[Any] = []
     pool = None
+    finished = False
     try:
         if workers <= 1 or len(jobs) <= 1:
             initializer(*initargs)
@@ -36,7 +37,15 @@ def run_jobs(
             if postfix is not None:
                 bar.set_postfix_str(postfix(done))
             yield r
+        finished = True
     finally:
         bar.close()
         if pool is not None:
-            pool.terminate()
+            # after the last job the workers exit on their own (and release what they hold:
+            # killed, their semaphores outlive them and the resource tracker warns); on an
+            # error or an abandoned generator they are stopped at once
+            if finished:
+                pool.close()
+            else:
+                pool.terminate()
+            pool.join()
