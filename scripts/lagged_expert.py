@@ -2,6 +2,7 @@
 
     python scripts/lagged_expert.py --tasks go_avoid --split seen --episodes 50 --latency fuyu-8b --json
     python scripts/lagged_expert.py --tasks go_avoid --episodes 48 --release-time 0.8 --json  # one release time
+    python scripts/lagged_expert.py --tasks go_avoid --episodes 48 --bar-amplitude 1.5 --bar-period 7 9 --json
 
 For each planner shape (quart: 12 tokens, one command per answer; quart-online-10: 4
 tokens, 10 commands per answer; and no latency) the expert answers with perfect
@@ -27,7 +28,12 @@ SHAPES = {"quart": (12, 1), "quart-online-10": (4, 10), "none": (0, 1)}
 _W: dict = {}
 
 
-def _init(walker: str | None, release_time: float | None = None) -> None:
+def _init(
+    walker: str | None,
+    release_time: float | None = None,
+    bar_amplitude: float | None = None,
+    bar_period: tuple[float, float] | None = None,
+) -> None:
     import torch
 
     from locomotion import load_walker
@@ -38,6 +44,13 @@ def _init(walker: str | None, release_time: float | None = None) -> None:
         import tasks.go_avoid
 
         tasks.go_avoid.BALL_RELEASE_TIME = (release_time, release_time)
+    if bar_amplitude is not None or bar_period is not None:  # another sliding bar: a design sweep
+        import tasks.go_avoid
+
+        if bar_amplitude is not None:
+            tasks.go_avoid.BAR_AMPLITUDE = bar_amplitude
+        if bar_period is not None:
+            tasks.go_avoid.BAR_PERIOD = tuple(bar_period)
 
 
 def _episode(job: tuple) -> dict:
@@ -61,6 +74,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--walker", default=None)
     parser.add_argument("--release-time", type=float, default=None, help="go_avoid: fix the ball's release time (s)")
+    parser.add_argument("--bar-amplitude", type=float, default=None, help="go_avoid: bar sweep (m)")
+    parser.add_argument(
+        "--bar-period", type=float, nargs=2, default=None, metavar=("LO", "HI"), help="go_avoid: bar period (s)"
+    )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     names = list(TASKS) if args.tasks == "all" else args.tasks.split(",")
@@ -68,6 +85,10 @@ def main(argv: list[str] | None = None) -> None:
     if unknown:
         raise SystemExit(f"unknown task(s) {unknown}; choose from {sorted(TASKS)}")
     make_latency(args.latency)  # an unknown profile is an error before any simulation
+    if args.bar_amplitude is not None and args.bar_amplitude <= 0:
+        raise SystemExit(f"--bar-amplitude must be > 0, got {args.bar_amplitude}")
+    if args.bar_period is not None and not 0 < args.bar_period[0] <= args.bar_period[1]:
+        raise SystemExit(f"--bar-period needs 0 < LO <= HI, got {args.bar_period}")
     jobs = [
         (shape, name, args.split, seed, args.latency)
         for shape in SHAPES
@@ -75,10 +96,15 @@ def main(argv: list[str] | None = None) -> None:
         for seed in range(args.seed, args.seed + args.episodes)
     ]
     t0 = time.time()
-    results = list(run_jobs(_episode, jobs, args.workers, _init, (args.walker, args.release_time)))
+    init_args = (args.walker, args.release_time, args.bar_amplitude, args.bar_period)
+    results = list(run_jobs(_episode, jobs, args.workers, _init, init_args))
     out: dict = {"latency": args.latency, "split": args.split, "episodes": args.episodes}
     if args.release_time is not None:
         out["release_time"] = args.release_time
+    if args.bar_amplitude is not None:
+        out["bar_amplitude"] = args.bar_amplitude
+    if args.bar_period is not None:
+        out["bar_period"] = args.bar_period
     for shape in SHAPES:
         for name in names:
             rs = [r for r in results if r["shape"] == shape and r["task"] == name]

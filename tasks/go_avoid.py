@@ -49,6 +49,8 @@ BALL_RELEASE_TIME = (0.7, 0.95)  # s the robot, at its speed, is from the meetin
 BALL_MEET_SHORT = 0.3  # m: the robot's base this far short of the ball's lane has its front in the ball's path
 SPEED_WINDOW = 15  # control steps (0.3 s) over which the robot's forward speed is averaged for the release
 BAR_HALF = (0.1, 0.5, 0.15)
+BAR_AMPLITUDE = 2.0  # m: the bar's centre sweeps this far to either side of the path
+BAR_PERIOD = (5.0, 7.0)  # s per back-and-forth sweep, drawn per episode
 
 
 class GoAvoid(Task):
@@ -72,8 +74,8 @@ class GoAvoid(Task):
             lay["ball_vel"] = (0.0, -offset / release_time)
             lay["release_time"] = release_time
         else:
-            lay["bar_amplitude"] = 2.0
-            lay["bar_period"] = float(rng.uniform(5.0, 7.0))
+            lay["bar_amplitude"] = BAR_AMPLITUDE
+            lay["bar_period"] = float(rng.uniform(*BAR_PERIOD))
             lay["bar_phase"] = float(rng.uniform(0, 2 * np.pi))
             lay["obstacle_pos"] = (cross_x, line_y)
         self.layout.update(lay)

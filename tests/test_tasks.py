@@ -205,6 +205,26 @@ def test_rolling_ball_release_cannot_be_foreseen():
     assert all(BALL_RELEASE_TIME[0] <= t <= BALL_RELEASE_TIME[1] for t in times)
 
 
+def test_sliding_bar_sweeps_as_its_constants_say(monkeypatch):
+    """BAR_AMPLITUDE and BAR_PERIOD set the bar (scripts/lagged_expert.py sweeps them)."""
+    import tasks.go_avoid as go_avoid
+
+    monkeypatch.setattr(go_avoid, "BAR_AMPLITUDE", 1.2)
+    monkeypatch.setattr(go_avoid, "BAR_PERIOD", (8.0, 8.0))
+    for seed in range(100000, 100040):
+        task = make_task("go_avoid", "seen", seed, render=False)
+        task.generate(seed)
+        if task.layout["kind"] == "sliding_bar":
+            break
+    else:
+        raise AssertionError("no sliding bar in 40 seeds")
+    assert task.layout["bar_amplitude"] == 1.2 and task.layout["bar_period"] == 8.0
+    line_y = task.layout["obstacle_pos"][1]
+    ys = np.array([task._bar_pos(t)[1] - line_y for t in np.linspace(0.0, 8.0, 401)])
+    assert abs(ys).max() == pytest.approx(1.2, abs=1e-3)
+    assert task._bar_pos(3.0)[1] == pytest.approx(task._bar_pos(11.0)[1])  # one period later, the same place
+
+
 @needs_walker
 def test_rolling_ball_punishes_a_late_answer(walker):
     """The expert itself, behind quart's latency under fuyu-8b (0.5 s, one command per answer),
