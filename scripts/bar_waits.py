@@ -6,6 +6,11 @@ a clear path (BENCHMARKS.md, "A second frame"). A clear path in go_avoid is also
 expert sees while it waits for the bar to come back, so "clear path: stand" is in the data.
 
     python scripts/bar_waits.py --data data/quard [--aside 1.2] [--json]
+    python scripts/bar_waits.py --simulate 99 [--bar-amplitude 1.5 --bar-period 7 9] [--json]
+
+`--simulate N` runs the expert itself (no latency, no rendering) on the sliding-bar episodes
+among the first N seen seeds from 100000, with the bar's constants given (default: the
+shipped bar), instead of reading a dataset: how observable a candidate bar's waits would be.
 """
 
 from __future__ import annotations
@@ -21,8 +26,28 @@ from tasks import make_task
 from tasks.dataset import load_manifest
 
 
-def bar_waits(root: Path, aside: float = 1.2, stand_vx: float = 0.1) -> dict:
-    standing, standing_aside, per_episode = 0, 0, []
+def wait_steps(lay: dict, t, vx, pos, bar_y, aside: float, stand_vx: float = 0.1) -> tuple[int, int]:
+    """(control steps standing before the bar, of them with the bar's centre more than `aside` m
+    from the robot's line) for one episode's time, commanded vx, base position and bar y."""
+    stand = (vx < stand_vx) & (pos[:, 0] < lay["cross_x"] - 0.3) & (t > 0.5)  # waiting before the bar
+    far = np.abs(bar_y - pos[:, 1]) > aside
+    return int(stand.sum()), int((stand & far).sum())
+
+
+def summary(per_episode: list[tuple[int, int]], aside: float) -> dict:
+    steps = [s for s, _ in per_episode]
+    return {
+        "episodes": len(per_episode),
+        "standing_s": sum(steps) * CONTROL_DT,
+        "standing_bar_aside_s": sum(a for _, a in per_episode) * CONTROL_DT,
+        "standing_per_episode_s": float(np.mean(steps)) * CONTROL_DT if steps else 0.0,
+        "standing_max_s": max(steps, default=0) * CONTROL_DT,
+        "aside_m": aside,
+    }
+
+
+def bar_waits(root: Path, aside: float = 1.2) -> dict:
+    per_episode = []
     for e in load_manifest(root):
         if e["task"] != "go_avoid" or not e.get("success"):
             continue
@@ -37,28 +62,57 @@ def bar_waits(root: Path, aside: float = 1.2, stand_vx: float = 0.1) -> dict:
         bar_y = lay["obstacle_pos"][1] + lay["bar_amplitude"] * np.sin(
             2 * np.pi / lay["bar_period"] * t + lay["bar_phase"]
         )
-        stand = (vx < stand_vx) & (pos[:, 0] < lay["cross_x"] - 0.3) & (t > 0.5)  # waiting before the bar
-        far = np.abs(bar_y - pos[:, 1]) > aside
-        standing += int(stand.sum())
-        standing_aside += int((stand & far).sum())
-        per_episode.append(float(stand.sum() * CONTROL_DT))
-    return {
-        "episodes": len(per_episode),
-        "standing_s": standing * CONTROL_DT,
-        "standing_bar_aside_s": standing_aside * CONTROL_DT,
-        "standing_per_episode_s": float(np.mean(per_episode)) if per_episode else 0.0,
-        "standing_max_s": max(per_episode, default=0.0),
-        "aside_m": aside,
-    }
+        per_episode.append(wait_steps(lay, t, vx, pos, bar_y, aside))
+    return summary(per_episode, aside)
+
+
+def simulated_waits(episodes: int, aside: float = 1.2, walker: str | None = None) -> dict:
+    """The same figures from the expert run here (no latency, no rendering) on the sliding-bar
+    episodes among the first `episodes` seen seeds from 100000, with tasks.go_avoid's bar as set."""
+    from locomotion import load_walker
+    from tasks.loop import ExpertPlanner, run_episode
+
+    robot = load_walker(walker)
+    per_episode, solved = [], 0
+    for seed in range(100000, 100000 + episodes):
+        task = make_task("go_avoid", "seen", seed, render=False, walker=robot)
+        task.generate(seed)
+        if task.layout["kind"] != "sliding_bar":
+            continue
+        rows = []
+
+        def record(task, command, obs, info, rows=rows):
+            xy = task.robot_xy_yaw()[0]
+            rows.append((task.world.time, xy[0], xy[1], command[0], task._bar_pos(task.world.time)[1]))
+
+        solved += run_episode(task, ExpertPlanner(), seed, on_step=record).success
+        r = np.array(rows)
+        per_episode.append(wait_steps(task.layout, r[:, 0], r[:, 3], r[:, 1:3], r[:, 4], aside))
+        task.close()
+    return {**summary(per_episode, aside), "solved": solved}
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--data", default="data/quard")
     parser.add_argument("--aside", type=float, default=1.2, help="bar centre this far (m) from the robot's line")
+    parser.add_argument("--simulate", type=int, default=0, metavar="N", help="run the expert on N seeds instead")
+    parser.add_argument("--bar-amplitude", type=float, default=None, help="with --simulate: the bar's sweep (m)")
+    parser.add_argument("--bar-period", type=float, nargs=2, default=None, metavar=("LO", "HI"))
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
-    out = bar_waits(Path(args.data), args.aside)
+    if not args.simulate and (args.bar_amplitude is not None or args.bar_period is not None):
+        raise SystemExit("--bar-amplitude and --bar-period change the bar of --simulate only (a dataset has its own)")
+    if args.simulate:
+        import tasks.go_avoid
+
+        if args.bar_amplitude is not None:
+            tasks.go_avoid.BAR_AMPLITUDE = args.bar_amplitude
+        if args.bar_period is not None:
+            tasks.go_avoid.BAR_PERIOD = tuple(args.bar_period)
+        out = simulated_waits(args.simulate, args.aside)
+    else:
+        out = bar_waits(Path(args.data), args.aside)
     if args.json:
         print(json.dumps(out))
     else:
