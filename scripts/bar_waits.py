@@ -24,6 +24,7 @@ import numpy as np
 from locomotion.constants import CONTROL_DT
 from tasks import make_task
 from tasks.dataset import load_manifest
+from tasks.go_avoid import set_bar
 
 
 def wait_steps(lay: dict, t, vx, pos, bar_y, aside: float, stand_vx: float = 0.1) -> tuple[int, int]:
@@ -104,12 +105,10 @@ def main(argv: list[str] | None = None) -> None:
     if not args.simulate and (args.bar_amplitude is not None or args.bar_period is not None):
         raise SystemExit("--bar-amplitude and --bar-period change the bar of --simulate only (a dataset has its own)")
     if args.simulate:
-        import tasks.go_avoid
-
-        if args.bar_amplitude is not None:
-            tasks.go_avoid.BAR_AMPLITUDE = args.bar_amplitude
-        if args.bar_period is not None:
-            tasks.go_avoid.BAR_PERIOD = tuple(args.bar_period)
+        try:
+            set_bar(args.bar_amplitude, args.bar_period)
+        except ValueError as exc:
+            raise SystemExit(str(exc)) from None
         out = simulated_waits(args.simulate, args.aside)
     else:
         out = bar_waits(Path(args.data), args.aside)

@@ -20,6 +20,7 @@ from collections import Counter
 import numpy as np
 
 from tasks import SPLITS, TASKS, make_task
+from tasks.go_avoid import set_bar
 from tasks.latency import make_latency
 from tasks.loop import ExpertPlanner, run_episode
 from tasks.parallel import run_jobs
@@ -44,13 +45,7 @@ def _init(
         import tasks.go_avoid
 
         tasks.go_avoid.BALL_RELEASE_TIME = (release_time, release_time)
-    if bar_amplitude is not None or bar_period is not None:  # another sliding bar: a design sweep
-        import tasks.go_avoid
-
-        if bar_amplitude is not None:
-            tasks.go_avoid.BAR_AMPLITUDE = bar_amplitude
-        if bar_period is not None:
-            tasks.go_avoid.BAR_PERIOD = tuple(bar_period)
+    set_bar(bar_amplitude, bar_period)  # another sliding bar where given: a design sweep
 
 
 def _episode(job: tuple) -> dict:
@@ -85,10 +80,10 @@ def main(argv: list[str] | None = None) -> None:
     if unknown:
         raise SystemExit(f"unknown task(s) {unknown}; choose from {sorted(TASKS)}")
     make_latency(args.latency)  # an unknown profile is an error before any simulation
-    if args.bar_amplitude is not None and args.bar_amplitude <= 0:
-        raise SystemExit(f"--bar-amplitude must be > 0, got {args.bar_amplitude}")
-    if args.bar_period is not None and not 0 < args.bar_period[0] <= args.bar_period[1]:
-        raise SystemExit(f"--bar-period needs 0 < LO <= HI, got {args.bar_period}")
+    try:  # a bad bar is an error here, before the workers start
+        set_bar(args.bar_amplitude, args.bar_period)
+    except ValueError as exc:
+        raise SystemExit(str(exc)) from None
     jobs = [
         (shape, name, args.split, seed, args.latency)
         for shape in SHAPES

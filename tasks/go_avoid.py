@@ -53,6 +53,21 @@ BAR_AMPLITUDE = 2.0  # m: the bar's centre sweeps this far to either side of the
 BAR_PERIOD = (5.0, 7.0)  # s per back-and-forth sweep, drawn per episode
 
 
+def set_bar(amplitude: float | None = None, period: tuple[float, float] | None = None) -> None:
+    """Change the sliding bar of every go_avoid built from now on in this process (a design
+    sweep: scripts/lagged_expert.py, scripts/bar_waits.py); None keeps a constant as it is."""
+    global BAR_AMPLITUDE, BAR_PERIOD
+    if amplitude is not None:
+        if not amplitude > 0:
+            raise ValueError(f"the bar's amplitude must be > 0 m, got {amplitude}")
+        BAR_AMPLITUDE = float(amplitude)
+    if period is not None:
+        lo, hi = (float(v) for v in period)
+        if not 0 < lo <= hi:
+            raise ValueError(f"the bar's period range needs 0 < lo <= hi, got {tuple(period)}")
+        BAR_PERIOD = (lo, hi)
+
+
 class GoAvoid(Task):
     name = "go_avoid"
     time_limit_s = 20.0

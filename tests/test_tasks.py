@@ -206,11 +206,16 @@ def test_rolling_ball_release_cannot_be_foreseen():
 
 
 def test_sliding_bar_sweeps_as_its_constants_say(monkeypatch):
-    """BAR_AMPLITUDE and BAR_PERIOD set the bar (scripts/lagged_expert.py sweeps them)."""
+    """set_bar (BAR_AMPLITUDE, BAR_PERIOD) sets the bar: scripts/lagged_expert.py sweeps it."""
     import tasks.go_avoid as go_avoid
 
-    monkeypatch.setattr(go_avoid, "BAR_AMPLITUDE", 1.2)
-    monkeypatch.setattr(go_avoid, "BAR_PERIOD", (8.0, 8.0))
+    monkeypatch.setattr(go_avoid, "BAR_AMPLITUDE", go_avoid.BAR_AMPLITUDE)  # restored after the test
+    monkeypatch.setattr(go_avoid, "BAR_PERIOD", go_avoid.BAR_PERIOD)
+    with pytest.raises(ValueError, match="amplitude"):
+        go_avoid.set_bar(amplitude=0.0)
+    with pytest.raises(ValueError, match="period"):
+        go_avoid.set_bar(period=(9.0, 7.0))
+    go_avoid.set_bar(1.2, (8.0, 8.0))
     for seed in range(100000, 100040):
         task = make_task("go_avoid", "seen", seed, render=False)
         task.generate(seed)
