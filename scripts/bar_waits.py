@@ -24,14 +24,14 @@ import numpy as np
 from locomotion.constants import CONTROL_DT
 from tasks import make_task
 from tasks.dataset import load_manifest
-from tasks.go_avoid import set_bar
+from tasks.go_avoid import bar_y, set_bar
 
 
-def wait_steps(lay: dict, t, vx, pos, bar_y, aside: float, stand_vx: float = 0.1) -> tuple[int, int]:
+def wait_steps(lay: dict, t, vx, pos, bar_ys, aside: float, stand_vx: float = 0.1) -> tuple[int, int]:
     """(control steps standing before the bar, of them with the bar's centre more than `aside` m
     from the robot's line) for one episode's time, commanded vx, base position and bar y."""
     stand = (vx < stand_vx) & (pos[:, 0] < lay["cross_x"] - 0.3) & (t > 0.5)  # waiting before the bar
-    far = np.abs(bar_y - pos[:, 1]) > aside
+    far = np.abs(bar_ys - pos[:, 1]) > aside
     return int(stand.sum()), int((stand & far).sum())
 
 
@@ -60,10 +60,7 @@ def bar_waits(root: Path, aside: float = 1.2) -> dict:
         with np.load(root / e["path"]) as z:
             vx, pos = z["commands"][:, 0], z["position"]
         t = np.arange(len(vx)) * CONTROL_DT
-        bar_y = lay["obstacle_pos"][1] + lay["bar_amplitude"] * np.sin(
-            2 * np.pi / lay["bar_period"] * t + lay["bar_phase"]
-        )
-        per_episode.append(wait_steps(lay, t, vx, pos, bar_y, aside))
+        per_episode.append(wait_steps(lay, t, vx, pos, bar_y(lay, t), aside))
     return summary(per_episode, aside)
 
 
@@ -84,7 +81,7 @@ def simulated_waits(episodes: int, aside: float = 1.2, walker: str | None = None
 
         def record(task, command, obs, info, rows=rows):
             xy = task.robot_xy_yaw()[0]
-            rows.append((task.world.time, xy[0], xy[1], command[0], task._bar_pos(task.world.time)[1]))
+            rows.append((task.world.time, xy[0], xy[1], command[0], bar_y(task.layout, task.world.time)))
 
         solved += run_episode(task, ExpertPlanner(), seed, on_step=record).success
         r = np.array(rows)

@@ -20,7 +20,7 @@ from collections import Counter
 import numpy as np
 
 from tasks import SPLITS, TASKS, make_task
-from tasks.go_avoid import set_bar
+from tasks.go_avoid import set_ball_release, set_bar
 from tasks.latency import make_latency
 from tasks.loop import ExpertPlanner, run_episode
 from tasks.parallel import run_jobs
@@ -42,9 +42,7 @@ def _init(
     torch.set_num_threads(1)
     _W["walker"] = load_walker(walker)
     if release_time is not None:  # every ball of go_avoid released this long before it would meet the robot
-        import tasks.go_avoid
-
-        tasks.go_avoid.BALL_RELEASE_TIME = (release_time, release_time)
+        set_ball_release((release_time, release_time))
     set_bar(bar_amplitude, bar_period)  # another sliding bar where given: a design sweep
 
 
@@ -80,8 +78,10 @@ def main(argv: list[str] | None = None) -> None:
     if unknown:
         raise SystemExit(f"unknown task(s) {unknown}; choose from {sorted(TASKS)}")
     make_latency(args.latency)  # an unknown profile is an error before any simulation
-    try:  # a bad bar is an error here, before the workers start
+    try:  # a bad bar or ball is an error here, before the workers start
         set_bar(args.bar_amplitude, args.bar_period)
+        if args.release_time is not None:
+            set_ball_release((args.release_time, args.release_time))
     except ValueError as exc:
         raise SystemExit(str(exc)) from None
     jobs = [

@@ -68,6 +68,23 @@ def set_bar(amplitude: float | None = None, period: tuple[float, float] | None =
         BAR_PERIOD = (lo, hi)
 
 
+def set_ball_release(time_range: tuple[float, float] | None = None) -> None:
+    """Change the ball's release time range (`BALL_RELEASE_TIME`, s) of every go_avoid built from
+    now on in this process, as `set_bar` does for the bar; None keeps it as it is."""
+    global BALL_RELEASE_TIME
+    if time_range is not None:
+        lo, hi = (float(v) for v in time_range)
+        if not 0 < lo <= hi:
+            raise ValueError(f"the ball's release time range needs 0 < lo <= hi, got {tuple(time_range)}")
+        BALL_RELEASE_TIME = (lo, hi)
+
+
+def bar_y(layout: dict, t: float | np.ndarray) -> float | np.ndarray:
+    """The sliding bar's centre y at simulated time(s) `t` of a go_avoid layout."""
+    w = 2 * np.pi / layout["bar_period"]
+    return layout["obstacle_pos"][1] + layout["bar_amplitude"] * np.sin(w * np.asarray(t) + layout["bar_phase"])
+
+
 class GoAvoid(Task):
     name = "go_avoid"
     time_limit_s = 20.0
@@ -152,9 +169,7 @@ class GoAvoid(Task):
             d.mocap_pos[self._mocap_id] = self._bar_pos(self.world.time)
 
     def _bar_pos(self, t: float) -> np.ndarray:
-        ox, oy = self.layout["obstacle_pos"]
-        w = 2 * np.pi / self.layout["bar_period"]
-        return np.array([ox, oy + self.layout["bar_amplitude"] * np.sin(w * t + self.layout["bar_phase"]), BAR_HALF[2]])
+        return np.array([self.layout["obstacle_pos"][0], bar_y(self.layout, t), BAR_HALF[2]])
 
     def referent_xy(self) -> np.ndarray:
         return np.array(self.layout["target"]["pos"], dtype=float)

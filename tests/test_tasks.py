@@ -228,6 +228,30 @@ def test_sliding_bar_sweeps_as_its_constants_say(monkeypatch):
     ys = np.array([task._bar_pos(t)[1] - line_y for t in np.linspace(0.0, 8.0, 401)])
     assert abs(ys).max() == pytest.approx(1.2, abs=1e-3)
     assert task._bar_pos(3.0)[1] == pytest.approx(task._bar_pos(11.0)[1])  # one period later, the same place
+    ts = np.linspace(0.0, 8.0, 17)  # bar_y, vectorised (scripts/bar_waits.py), is the scene's bar
+    assert go_avoid.bar_y(task.layout, ts) == pytest.approx([task._bar_pos(t)[1] for t in ts])
+
+
+def test_ball_release_time_is_set_and_checked(monkeypatch):
+    """set_ball_release fixes the ball's release time (scripts/lagged_expert.py --release-time)."""
+    import tasks.go_avoid as go_avoid
+
+    monkeypatch.setattr(go_avoid, "BALL_RELEASE_TIME", go_avoid.BALL_RELEASE_TIME)  # restored after the test
+    for bad in ((0.0, 0.5), (0.9, 0.7)):
+        with pytest.raises(ValueError, match="release time"):
+            go_avoid.set_ball_release(bad)
+    go_avoid.set_ball_release((0.6, 0.6))
+    times = []
+    for seed in range(100000, 100040):
+        task = make_task("go_avoid", "seen", seed, render=False)
+        task.generate(seed)
+        lay = task.layout
+        if lay["kind"] == "rolling_ball":
+            times.append(lay["release_time"])
+            (tx, ty), ball_y = lay["target"]["pos"], lay["obstacle_pos"][1]
+            # the ball crosses from rest to the robot's line (y = ty x / tx) in that time
+            assert lay["ball_vel"][1] * 0.6 == pytest.approx(lay["cross_x"] * ty / tx - ball_y)
+    assert len(times) >= 3 and all(t == 0.6 for t in times)
 
 
 @needs_walker
