@@ -3,11 +3,14 @@
     python scripts/lagged_expert.py --tasks go_avoid --split seen --episodes 50 --latency fuyu-8b --json
     python scripts/lagged_expert.py --tasks go_avoid --episodes 48 --release-time 0.8 --json  # one release time
     python scripts/lagged_expert.py --tasks go_avoid --episodes 48 --bar-amplitude 1.5 --bar-period 7 9 --json
+    python scripts/lagged_expert.py --tasks go_avoid --episodes 99 --shape two-tokens=2x10 --json  # one more shape
 
 For each planner shape (quart: 12 tokens, one command per answer; quart-online-10: 4
 tokens, 10 commands per answer; and no latency) the expert answers with perfect
 perception and no foresight (`tasks.loop.ExpertPlanner` with that answer shape), so the success gap between the
 shapes is the task's, not a learned planner's. Success per task and per scene kind.
+`--shape NAME=TxN` (repeatable) adds an answer shape: T tokens per answer (its latency under
+the profile; 0: no latency at all), N commands per answer.
 """
 
 from __future__ import annotations
@@ -46,12 +49,23 @@ def _init(
     set_bar(bar_amplitude, bar_period)  # another sliding bar where given: a design sweep
 
 
+def parse_shape(text: str) -> tuple[str, tuple[int, int]]:
+    """'NAME=TxN' -> (NAME, (T tokens per answer, N commands per answer))."""
+    try:
+        name, dims = text.split("=")
+        tokens, chunk = (int(v) for v in dims.lower().split("x"))
+    except ValueError:
+        raise ValueError(f"--shape wants NAME=TxN (e.g. two-tokens=2x10), got {text!r}") from None
+    if not name or tokens < 0 or chunk < 1:
+        raise ValueError(f"--shape {text!r}: needs a name, T >= 0 tokens and N >= 1 commands")
+    return name, (tokens, chunk)
+
+
 def _episode(job: tuple) -> dict:
-    shape, task_name, split, seed, latency = job
-    tokens, chunk = SHAPES[shape]
+    shape, (tokens, chunk), task_name, split, seed, latency = job
     task = make_task(task_name, split, seed, walker=_W["walker"], render=False)
     planner = ExpertPlanner(tokens_per_query=tokens, chunk=chunk)
-    res = run_episode(task, planner, seed, latency=make_latency("none" if shape == "none" else latency))
+    res = run_episode(task, planner, seed, latency=make_latency("none" if tokens == 0 else latency))
     out = {"shape": shape, "task": task_name, "variant": task.variant(), "success": res.success, "failure": res.failure}
     task.close()
     return out
@@ -71,8 +85,13 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--bar-period", type=float, nargs=2, default=None, metavar=("LO", "HI"), help="go_avoid: bar period (s)"
     )
+    parser.add_argument("--shape", action="append", default=[], metavar="NAME=TxN", help="one more answer shape")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
+    try:
+        shapes = dict(SHAPES, **dict(parse_shape(text) for text in args.shape))
+    except ValueError as exc:
+        raise SystemExit(str(exc)) from None
     names = list(TASKS) if args.tasks == "all" else args.tasks.split(",")
     unknown = [n for n in names if n not in TASKS]
     if unknown:
@@ -85,8 +104,8 @@ def main(argv: list[str] | None = None) -> None:
     except ValueError as exc:
         raise SystemExit(str(exc)) from None
     jobs = [
-        (shape, name, args.split, seed, args.latency)
-        for shape in SHAPES
+        (shape, dims, name, args.split, seed, args.latency)
+        for shape, dims in shapes.items()
         for name in names
         for seed in range(args.seed, args.seed + args.episodes)
     ]
@@ -100,7 +119,8 @@ def main(argv: list[str] | None = None) -> None:
         out["bar_amplitude"] = args.bar_amplitude
     if args.bar_period is not None:
         out["bar_period"] = args.bar_period
-    for shape in SHAPES:
+    out["shapes"] = {k: {"tokens": t, "commands": n} for k, (t, n) in shapes.items()}
+    for shape in shapes:
         for name in names:
             rs = [r for r in results if r["shape"] == shape and r["task"] == name]
             kinds = sorted({r["variant"] for r in rs})

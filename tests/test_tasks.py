@@ -326,3 +326,24 @@ def test_gymnasium_registration(walker):
     assert obs["image"].shape == (64, 64, 3) and "gate" in info["instruction"]
     obs, reward, term, trunc, info = env.step(cmds.make_command("trot"))
     assert obs["proprio"].shape == (23,) and reward == 0.0 and not term
+
+
+@needs_walker
+def test_lagged_expert_script_takes_more_answer_shapes(capsys):
+    """scripts/lagged_expert.py --shape NAME=TxN adds an answer shape; a malformed one is an error."""
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    path = Path(__file__).parents[1] / "scripts/lagged_expert.py"
+    spec = importlib.util.spec_from_file_location("lagged_expert", path)
+    lagged = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(lagged)
+    for bad in ("two=2", "=2x10", "two=2x0"):
+        with pytest.raises(SystemExit, match="shape"):
+            lagged.main(["--shape", bad])
+    lagged.main(["--tasks", "go_to", "--episodes", "1", "--workers", "1", "--shape", "two=2x10", "--json"])
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["shapes"]["two"] == {"tokens": 2, "commands": 10}
+    assert set(out) >= {"quart", "quart-online-10", "none", "two"}
+    assert all(0.0 <= out[s]["go_to"]["success"] <= 1.0 for s in out["shapes"])
