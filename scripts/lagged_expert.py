@@ -5,8 +5,8 @@
     python scripts/lagged_expert.py --tasks go_avoid --episodes 48 --bar-amplitude 1.5 --bar-period 7 9 --json
     python scripts/lagged_expert.py --tasks go_avoid --episodes 99 --shape two-tokens=2x10 --json  # one more shape
 
-For each planner shape (quart: 12 tokens, one command per answer; quart-online-10: 4
-tokens, 10 commands per answer; and no latency) the expert answers with perfect
+For each planner shape (quart: 12 tokens, one command per answer; quart-online-10: the
+shipped chunk-10 tokenizer's tokens, 10 commands per answer; and no latency) the expert answers with perfect
 perception and no foresight (`tasks.loop.ExpertPlanner` with that answer shape), so the success gap between the
 shapes is the task's, not a learned planner's. Success per task and per scene kind.
 `--shape NAME=TxN` (repeatable) adds an answer shape: T tokens per answer (its latency under
@@ -22,13 +22,14 @@ from collections import Counter
 
 import numpy as np
 
+from acd import load_tokenizer
 from tasks import SPLITS, TASKS, make_task
 from tasks.go_avoid import set_ball_release, set_bar
 from tasks.latency import make_latency
 from tasks.loop import ExpertPlanner, run_episode
 from tasks.parallel import run_jobs
 
-SHAPES = {"quart": (12, 1), "quart-online-10": (4, 10), "none": (0, 1)}
+SHAPES = {"quart": (12, 1), "quart-online-10": (load_tokenizer(10).tokens_per_chunk, 10), "none": (0, 1)}
 _W: dict = {}
 
 
