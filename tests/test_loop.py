@@ -56,6 +56,23 @@ def test_commands_arrive_at_the_right_simulated_times(walker, latency_s, held):
     assert res.held_steps >= held
 
 
+@pytest.mark.parametrize("latency_s", [0.045, 0.125, 0.2])
+def test_a_planner_is_told_the_step_its_answer_starts_at(walker, latency_s):
+    """An answer arriving between two control steps starts at the next one; a latency-reading
+    planner (vla.Planner.expect_latency) is told that many steps, the shift its labels had."""
+    from types import SimpleNamespace
+
+    from vla.planner import Planner
+
+    task = make_task("go_to", seed=0, walker=walker, render=False)
+    res = run_episode(task, FakePlanner(10), seed=0, latency=lambda info: latency_s, max_steps=20)
+    told = SimpleNamespace()
+    Planner.expect_latency(told, latency_s)
+    assert res.arrival_times[0] == pytest.approx(told.latency_steps * 0.02)
+    vx = np.array(res.record["commands"])[:, 0]
+    assert vx[told.latency_steps + 1] == pytest.approx(0.001)  # chunk 0's second command, one step on
+
+
 def test_no_latency_answers_at_once(walker):
     task = make_task("go_to", seed=0, walker=walker, render=False)
     res = run_episode(task, FakePlanner(1), seed=0, max_steps=20)

@@ -681,6 +681,8 @@ def test_latency_reading_planner_is_told_its_delay_and_trains_on_random_shifts(t
     assert planner.act_raw(img, "go", np.zeros(23))[1]["latency_steps_told"] == 10  # untold: as trained
     planner.expect_latency(0.2 * 0.5)
     assert planner.act_raw(img, "go", np.zeros(23))[1]["latency_steps_told"] == 5  # 0.1 s = 5 control steps
+    planner.expect_latency(0.125)  # the answer's first command runs at the 7th step (0.14 s), as tasks.loop does
+    assert planner.act_raw(img, "go", np.zeros(23))[1]["latency_steps_told"] == 7
     with pytest.raises(ConfigError, match="latency_input_steps"):
         load_config(VLARunConfig, "configs/vla_quick.yaml", ["train.random_shift_share=0.5"])
     with pytest.raises(ConfigError, match="latency_input_steps"):

@@ -9,6 +9,7 @@ info["tokens"], info["wall_time_s"], info["prefill_s"], info["decode_s"]
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -106,8 +107,10 @@ class Planner:
 
     def expect_latency(self, seconds: float) -> None:
         """Tell the planner how long its answers take to arrive (the closed loop does, after
-        every query): a latency-reading planner then plans that far ahead. Ignored otherwise."""
-        self.latency_steps = max(0, round(float(seconds) * CONTROL_HZ))
+        every query): a latency-reading planner then plans that far ahead. Ignored otherwise.
+        The delay counts the control steps until the first one at or after the arrival, where
+        the answer's first command runs (`tasks.loop`): 0.125 s is 7 steps, not 6."""
+        self.latency_steps = max(0, math.ceil(float(seconds) * CONTROL_HZ - 1e-6))
 
     def _latency_input(self) -> torch.Tensor | None:
         if not self.reads_latency:
