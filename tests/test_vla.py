@@ -217,6 +217,31 @@ def test_bf16_training_keeps_float32_weights_and_the_budget_counts_the_whole_run
     assert "time budget reached" in capsys.readouterr().out and not (run / "checkpoint.pt").exists()
 
 
+def test_a_run_cut_by_its_budget_keeps_its_last_step_and_resumes(tmp_path, monkeypatch, capsys):
+    """The budget's cut checkpoints the step it stopped at (not only the last validated one),
+    says how to finish, and --resume finishes the recipe's steps."""
+    import vla.train as vt
+
+    make_fake_dataset(tmp_path / "ds")
+    over = [f"train.data={tmp_path / 'ds'}", f"train.log_root={tmp_path}", "train.steps=8", "train.eval_every=3"]
+    calls = []
+    real = vt.out_of_time
+
+    def spent_after_five_steps(*args):
+        calls.append(1)
+        return len(calls) > 5
+
+    monkeypatch.setattr(vt, "out_of_time", spent_after_five_steps)
+    run = vt.train(load_config(vt.VLARunConfig, "configs/vla_quick.yaml", over))
+    assert torch.load(run / "checkpoint.pt", weights_only=True)["step"] == 5  # validated at 3, cut at 5
+    out = capsys.readouterr().out
+    assert "at step 5 of 8" in out and "--resume" in out
+    assert load_planner(run / "planner.pt").info["steps"] == 8  # the recipe's, beside the exported step
+    monkeypatch.setattr(vt, "out_of_time", real)
+    vt.train(load_config(vt.VLARunConfig, "configs/vla_quick.yaml", over), resume=True)
+    assert torch.load(run / "checkpoint.pt", weights_only=True)["step"] == 8
+
+
 def build_quick_model(cfg):
     from vla.planner import build
 

@@ -301,6 +301,15 @@ def lr_at(step: int, cfg: VLATrainCfg) -> float:
     return cfg.lr * 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
 
 
+def out_of_time(started: float, budget_minutes: float, device: torch.device, world: int) -> bool:
+    """Whether the run's wall-clock budget is spent. Under DDP every rank takes rank 0's answer:
+    a rank that stopped alone would leave the others waiting in the gradient all-reduce."""
+    flag = torch.tensor([float(time.time() - started > budget_minutes * 60)], device=device)
+    if world > 1:
+        dist.broadcast(flag, src=0)
+    return bool(flag.item())
+
+
 def train(cfg: VLARunConfig, resume: bool = False) -> Path:
     tc = cfg.train
     t0 = time.time()  # max_minutes counts from here
@@ -372,10 +381,29 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
     swap.update(shift_share=tc.random_shift_share, shift_max=cfg.model.latency_input_steps)  # random label shifts
     swap.update(synonym_share=tc.colour_synonyms)  # colour names varied
     swap.update(hue_share=tc.hue_share, hue_tasks=tc.hue_tasks)  # colours turned where none is named
+
+    def save_checkpoint() -> None:
+        blob = {
+            "model": model.state_dict(),
+            "optimizer": opt.state_dict(),
+            "step": step,
+            "best": best,
+            "elapsed": elapsed0 + time.time() - t0,
+        }
+        if ema is not None:
+            blob["ema"] = ema.state_dict()
+        atomic_torch_save(blob, ckpt)
+
     while step < tc.steps:
-        if elapsed0 + time.time() - t0 > tc.max_minutes * 60:
+        if out_of_time(t0 - elapsed0, tc.max_minutes, device, world):
             if rank == 0:
-                print("time budget reached")
+                if step > 0:
+                    save_checkpoint()  # the steps since the last validation are kept for --resume
+                print(
+                    f"time budget reached ({tc.max_minutes} min) at step {step} of {tc.steps}: the export is "
+                    f"the best validated step so far; to finish, run the same command with --resume and a "
+                    f"larger train.max_minutes"
+                )
             break
         for g in opt.param_groups:
             g["lr"] = lr_at(step, tc)
@@ -424,6 +452,7 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
                 writer.flush()
                 info = {
                     "step": step,
+                    "steps": tc.steps,  # the recipe's: a run cut by max_minutes exports a step below it
                     "val": metrics,
                     "params": params,
                     "train_samples": len(train_data),
@@ -440,16 +469,7 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
                 if metrics["command_mae"] < best:
                     best = metrics["command_mae"]
                     save_planner(run / "planner.pt", scored, info, vocab=vocab)
-                blob = {
-                    "model": model.state_dict(),
-                    "optimizer": opt.state_dict(),
-                    "step": step,
-                    "best": best,
-                    "elapsed": elapsed0 + time.time() - t0,
-                }
-                if ema is not None:
-                    blob["ema"] = ema.state_dict()
-                atomic_torch_save(blob, ckpt)
+                save_checkpoint()
             if world > 1:
                 dist.barrier()
     bar.close()
