@@ -11,6 +11,7 @@ Both vocabularies (`vla.actions`) run on the very same backbone and prefix.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import torch
@@ -342,8 +343,6 @@ class VLAModel(nn.Module):
         Returns the ids [B, T]; with `return_stop` (needs stop_head) also the stop flags [B, N]."""
         if return_stop and not self.cfg.stop_head:
             raise ValueError("return_stop needs model.stop_head: true")
-        import time
-
         b = images.shape[0]
         dev = images.device
         t0 = time.perf_counter()
