@@ -238,7 +238,7 @@ def evaluate(
         make_latency(latency)  # validate before any simulation
     except ValueError as exc:
         raise SystemExit(str(exc)) from exc
-    build_planner(planner)  # a missing checkpoint fails here, not in a worker
+    built = build_planner(planner)  # a missing checkpoint fails here, not in a worker
     jobs = []
     video_dir = str(out / "videos" / f"{planner_label(planner)}_{latency}")
     if instructions is not None:
@@ -266,6 +266,8 @@ def evaluate(
     )
     summary = summarize(results, planner, latency)
     summary["latency_scale"] = latency_scale
+    # which planner gave these figures (file, hash, tokens, training step), where it can say
+    summary["planner_info"] = built.describe() if hasattr(built, "describe") else {"name": built.name}
     summary["query_latency_s"] = float(np.mean([r["mean_latency_s"] for r in results])) if results else 0.0
     if save:
         out.mkdir(parents=True, exist_ok=True)

@@ -156,8 +156,12 @@ def test_main_job_runs_end_to_end_on_one_episode(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     out = json.loads(res.stdout.strip().splitlines()[-1])["planners"]
     assert set(out) == {"quart", "quart-online-10"}
-    for summary in out.values():
+    for name, summary in out.items():
         assert summary["total_episodes"] == 1 and "go_to" in summary["success"]
+        info = summary["planner_info"]  # which file gave the figures
+        assert info["variant"] == name and info["file"].endswith(f"vla/assets/{name}.pt")
+        assert len(info["file_sha256"]) == 16 and info["trained_step"] > 0
+    assert out["quart"]["planner_info"]["tokens_per_query"] == 12
     # fuyu-8b: QUART waits 0.5 s for each single command; QUART-Online-10 gets 10 commands
     # per answer of its shipped tokenizer's few tokens (4: 0.2 s)
     from acd import load_tokenizer

@@ -9,6 +9,7 @@ info["tokens"], info["wall_time_s"], info["prefill_s"], info["decode_s"]
 
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 from dataclasses import asdict
@@ -93,9 +94,27 @@ class Planner:
         self.allowed = [vocab.allowed_range(p) for p in range(vocab.tokens_per_query)]
         self.info: dict = {}  # the training run's record (step, val scores, target_shift_steps), set on load
         self.latency_steps: int | None = None  # the delay a latency-reading planner is told; None = as trained
+        self.source: Path | None = None  # the file it was loaded from, if any
 
     def reset(self, task=None) -> None:
         pass
+
+    def describe(self) -> dict:
+        """Which planner this is, for a results file: variant, answer shape, the file and its
+        hash, the tokens it was trained on, the training step it was exported at."""
+        out = {
+            "variant": self.name,
+            "tokens_per_query": self.vocab.tokens_per_query,
+            "commands_per_query": self.vocab.commands_per_query,
+            "vocab_fingerprint": self.vocab.fingerprint(),
+        }
+        if self.source is not None:
+            out["file"] = str(self.source)
+            out["file_sha256"] = hashlib.sha256(Path(self.source).read_bytes()).hexdigest()[:16]
+        for key in ("step", "steps", "target_shift_steps", "wall_minutes"):
+            if key in self.info:
+                out[f"trained_{key}" if key in ("step", "steps") else key] = self.info[key]
+        return out
 
     @property
     def tokens_per_query(self) -> int:
@@ -200,4 +219,5 @@ def load_planner(
         raise PlannerError(f"{path}: weights do not match the model: {exc}") from exc
     planner = Planner(model, vocab, device, text_encoder)
     planner.info = blob.get("info", {})
+    planner.source = path
     return planner
