@@ -304,9 +304,11 @@ def lr_at(step: int, cfg: VLATrainCfg) -> float:
 def out_of_time(started: float, budget_minutes: float, device: torch.device, world: int) -> bool:
     """Whether the run's wall-clock budget is spent. Under DDP every rank takes rank 0's answer:
     a rank that stopped alone would leave the others waiting in the gradient all-reduce."""
-    flag = torch.tensor([float(time.time() - started > budget_minutes * 60)], device=device)
-    if world > 1:
-        dist.broadcast(flag, src=0)
+    spent = time.time() - started > budget_minutes * 60
+    if world == 1:
+        return spent
+    flag = torch.tensor([float(spent)], device=device)
+    dist.broadcast(flag, src=0)
     return bool(flag.item())
 
 
