@@ -28,7 +28,7 @@ from acd.metrics import reconstruction_metrics
 from acd.model import ACDConfig, ACDModel
 from acd.tokenizer import ACDTokenizer
 from locomotion.config import RunCfg
-from locomotion.io import atomic_torch_save, training_cli
+from locomotion.io import save_resume_checkpoint, training_cli
 
 
 @dataclass
@@ -168,15 +168,8 @@ def train(cfg: ACDRunConfig, resume: bool = False) -> Path:
                 "val_episodes": [int(i) for i in va_idx],
             }
             ACDTokenizer(model).save(run / "tokenizer.pt", info=info)
-        blob = {
-            "model": model.state_dict(),
-            "optimizer": opt.state_dict(),
-            "epoch": epoch,
-            "best": best,
-            "elapsed": elapsed0 + time.time() - t0,
-            "config": json.dumps(asdict(cfg)),
-        }
-        atomic_torch_save(blob, ckpt)
+        elapsed = elapsed0 + time.time() - t0
+        save_resume_checkpoint(ckpt, model, opt, best, elapsed, epoch=epoch, config=json.dumps(asdict(cfg)))
     writer.close()
     if tc.export and (run / "tokenizer.pt").exists():
         Path(tc.export).parent.mkdir(parents=True, exist_ok=True)

@@ -20,6 +20,15 @@ def atomic_torch_save(obj: Any, path: str | Path) -> Path:
     return path
 
 
+def save_resume_checkpoint(
+    path: str | Path, model: torch.nn.Module, optimizer: torch.optim.Optimizer, best: float, elapsed: float, **extra
+) -> Path:
+    """The state a `--resume` continues from (model, optimiser, best score, seconds spent,
+    plus the stage's own keys: its step or epoch), written atomically."""
+    blob = {"model": model.state_dict(), "optimizer": optimizer.state_dict(), "best": best, "elapsed": elapsed}
+    return atomic_torch_save({**blob, **extra}, path)
+
+
 def load_checked(path: str | Path, fmt: str, error: type[Exception], what: str, hint: str = "") -> dict:
     """`torch.load(weights_only=True)` a dict tagged ``format=fmt``; any problem is `error` naming the file."""
     path = Path(path)

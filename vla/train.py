@@ -31,7 +31,7 @@ from tqdm import tqdm
 from acd.data import split_episodes
 from locomotion import commands as cmds
 from locomotion.config import RunCfg
-from locomotion.io import atomic_torch_save, training_cli
+from locomotion.io import save_resume_checkpoint, training_cli
 from tasks.dataset import load_manifest
 from vla.data import PlannerData
 from vla.model import VLAConfig, stop_classes
@@ -385,16 +385,8 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
     swap.update(hue_share=tc.hue_share, hue_tasks=tc.hue_tasks)  # colours turned where none is named
 
     def save_checkpoint() -> None:
-        blob = {
-            "model": model.state_dict(),
-            "optimizer": opt.state_dict(),
-            "step": step,
-            "best": best,
-            "elapsed": elapsed0 + time.time() - t0,
-        }
-        if ema is not None:
-            blob["ema"] = ema.state_dict()
-        atomic_torch_save(blob, ckpt)
+        extra = {"ema": ema.state_dict()} if ema is not None else {}
+        save_resume_checkpoint(ckpt, model, opt, best, elapsed0 + time.time() - t0, step=step, **extra)
 
     while step < tc.steps:
         if out_of_time(t0 - elapsed0, tc.max_minutes, device, world):
