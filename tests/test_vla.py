@@ -877,3 +877,22 @@ def test_motion_encoder_reads_the_difference_of_the_two_frames():
 def build_model(cfg):
     vocab = BinVocab()
     return VLAModel(cfg, vocab.vocab_size, vocab.tokens_per_query, vocab.commands_per_query)
+
+
+@pytest.mark.parametrize("variant", ["quart", "quart-online-10"])
+def test_cached_greedy_decoding_agrees_with_teacher_forcing(variant):
+    """The KV-cached, constrained answer is, position by position, the best allowed id of the
+    full model's logits given the answer so far (and only allowed rows of the head are used)."""
+    vocab = vocabs()[variant]
+    torch.manual_seed(3)
+    model = VLAModel(VLAConfig(variant=variant, **TINY), vocab.vocab_size, vocab.tokens_per_query).eval()
+    rng = np.random.default_rng(3)
+    images = torch.tensor(rng.integers(0, 255, (4, 64, 64, 3)), dtype=torch.uint8)
+    text = HashingEncoder().encode([f"go to thing {i}" for i in range(4)])
+    proprio = torch.tensor(rng.normal(size=(4, 23)), dtype=torch.float32)
+    allowed = [vocab.allowed_range(p) for p in range(vocab.tokens_per_query)]
+    with torch.no_grad():
+        ids = model.generate(images, text, proprio, allowed)
+        logits = model(images, text, proprio, ids)
+    for p, (lo, hi) in enumerate(allowed):
+        assert torch.equal(ids[:, p], logits[:, p, lo:hi].argmax(-1) + lo)

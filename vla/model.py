@@ -354,7 +354,9 @@ class VLAModel(nn.Module):
         t1 = time.perf_counter()
         out = torch.empty((b, len(allowed)), dtype=torch.long, device=dev)
         for p, (lo, hi) in enumerate(allowed):
-            logits = self.head(hidden)[:, lo:hi]
+            # only the allowed rows of the head: quart's 3072-way head would otherwise compute
+            # 12x the logits it may choose from, and the baseline be slower than it needs to be
+            logits = nn.functional.linear(hidden, self.head.weight[lo:hi], self.head.bias[lo:hi])
             out[:, p] = logits.argmax(-1) + lo
             if p + 1 < len(allowed):
                 e = self.embed_answer(out[:, p : p + 1], p + 1)
