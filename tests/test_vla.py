@@ -896,3 +896,61 @@ def test_cached_greedy_decoding_agrees_with_teacher_forcing(variant):
         logits = model(images, text, proprio, ids)
     for p, (lo, hi) in enumerate(allowed):
         assert torch.equal(ids[:, p], logits[:, p, lo:hi].argmax(-1) + lo)
+
+
+def test_text_features_computed_once_per_instruction_give_the_same_answer():
+    """The planner computes the instruction's share of the prefix (text token, FiLM scales,
+    named colour) once per instruction string and reuses it: the prefix and the answer are
+    exactly those of computing it from the embedding every query."""
+    text_enc = ColourPriorEncoder(base=HashingEncoder())
+    cfg = VLAConfig(
+        **{**TINY, "text_encoder": "minilm+colour", "text_dim": 388},
+        film=True,
+        colour_match=True,
+        image_summary=True,
+        backbone_grid=False,
+    )
+    vocab = vocabs()["quart-online-10"]
+    torch.manual_seed(4)
+    model = VLAModel(cfg, vocab.vocab_size, vocab.tokens_per_query).eval()
+    for lin in model.image.film:  # zero-initialised FiLM would be the identity
+        torch.nn.init.normal_(lin.weight, std=0.05)
+    rng = np.random.default_rng(4)
+    images = torch.tensor(rng.integers(0, 255, (2, 64, 64, 3)), dtype=torch.uint8)
+    proprio = torch.tensor(rng.normal(size=(2, 23)), dtype=torch.float32)
+    text = text_enc.encode(["go to the red ball", "go to the blue cube"])
+    with torch.no_grad():
+        once = model.prefix(images, model.text_features(text), proprio)
+        assert torch.equal(model.prefix(images, text, proprio), once)
+    planner = Planner(model, vocab, text_encoder=text_enc)
+    image, prop = images[0].numpy(), proprio[0].numpy()
+    first, info = planner.act_raw(image, "go to the red ball", prop)
+    again, info_again = planner.act_raw(image, "go to the red ball", prop)
+    planner.act_raw(image, "go to the blue cube", prop)
+    assert list(planner._text_cache) == ["go to the red ball", "go to the blue cube"]
+    np.testing.assert_array_equal(first, again)
+    with torch.no_grad():
+        ids = model.generate(images[:1], text[:1], proprio[:1], planner.allowed)
+    assert info["token_ids"] == info_again["token_ids"] == ids[0].tolist()
+    red, blue = planner._text_cache["go to the red ball"], planner._text_cache["go to the blue cube"]
+    assert not torch.equal(red.token, blue.token)
+    assert not torch.equal(red.image["colour"][0], blue.image["colour"][0])
+
+
+def test_colour_match_map_over_channel_planes_equals_the_per_pixel_formula():
+    """The map is computed over channel planes for speed; it must equal, to the bit, the
+    per-pixel formula the shipped planners were trained with."""
+    from vla.model import COLOUR_MATCH_DARK, COLOUR_MATCH_SIGMA, colour_match_map
+
+    rng = np.random.default_rng(5)
+    images = torch.tensor(rng.integers(0, 255, (4, 64, 64, 3)), dtype=torch.uint8)
+    images[2:] //= 8  # dark scenes: the light term and the clamp on the brightness
+    rgb = torch.tensor(rng.random((4, 3)), dtype=torch.float32)
+    named = torch.tensor([1.0, 1.0, 1.0, 0.0])
+    x = images.float() / 255.0
+    value = x.amax(dim=-1, keepdim=True)
+    target = rgb / rgb.amax(-1, keepdim=True).clamp(min=1e-3)
+    d2 = (x / value.clamp(min=1e-3) - target[:, None, None]).square().sum(-1)
+    light = (value[..., 0] / COLOUR_MATCH_DARK).clamp(max=1.0)
+    expected = torch.exp(-d2 / (2 * COLOUR_MATCH_SIGMA**2)) * light * named[:, None, None]
+    assert torch.equal(colour_match_map(images, rgb, named), expected)

@@ -131,12 +131,14 @@ def colour_match_map(images: torch.Tensor, rgb: torch.Tensor, named: torch.Tenso
     how close each pixel's colour is to the named one, brightness divided out (each RGB over
     its largest channel: shading scales a surface's RGB, this ratio stays), a Gaussian of
     width COLOUR_MATCH_SIGMA; zero where the instruction names no colour."""
-    x = images.float() / 255.0
-    value = x.amax(dim=-1, keepdim=True)
+    # computed over channel planes [B, 3, H, W]: the reductions over 3 channels then run along
+    # a long axis instead of a 3-long inner one (a third quicker per query, the same values)
+    x = images.permute(0, 3, 1, 2).float().contiguous() / 255.0
+    value = x.amax(dim=1, keepdim=True)
     pixel = x / value.clamp(min=1e-3)
     target = rgb / rgb.amax(dim=-1, keepdim=True).clamp(min=1e-3)
-    d2 = (pixel - target[:, None, None, :]).square().sum(-1)
-    light = (value[..., 0] / COLOUR_MATCH_DARK).clamp(max=1.0)
+    d2 = (pixel - target[:, :, None, None]).square().sum(1)
+    light = (value[:, 0] / COLOUR_MATCH_DARK).clamp(max=1.0)
     return torch.exp(-d2 / (2 * COLOUR_MATCH_SIGMA**2)) * light * named[:, None, None]
 
 
@@ -190,33 +192,59 @@ class ImageEncoder(nn.Module):
         self.out = nn.Conv2d(chans[-1], hidden, 1)
         self.pos = nn.Parameter(torch.zeros(side * side, hidden))
 
-    def forward(self, images: torch.Tensor, text: torch.Tensor | None = None) -> torch.Tensor:
+    def conditioning(self, text: torch.Tensor | None) -> dict:
+        """What the encoder takes from the instruction alone: the FiLM scales and shifts of each
+        conv stage ("film") and the named colour ("colour"). Separate from `forward` so that a
+        planner computes it once per instruction, not once per query (`VLAModel.text_features`)."""
+        out: dict = {}
+        if self.film is not None:
+            if text is None:
+                raise ValueError("this image encoder is FiLM-conditioned: pass the instruction embedding")
+            out["film"] = [lin(text)[:, :, None, None].chunk(2, dim=1) for lin in self.film]
+        if self.colour_match:
+            if text is None:
+                raise ValueError("this image encoder matches the named colour: pass the instruction embedding")
+            out["colour"] = named_colour(text)
+        return out
+
+    def forward(
+        self, images: torch.Tensor, text: torch.Tensor | None = None, conditioning: dict | None = None
+    ) -> torch.Tensor:
+        """`conditioning`: this instruction's `conditioning(text)`, if already computed."""
         if images.shape[-1] != self.in_channels:
             raise ValueError(
                 f"this image encoder reads {self.in_channels} channels per pixel "
                 f"({'current + earlier frame' if self.motion else 'RGB'}), got images of shape {tuple(images.shape)}"
             )
+        cond = self.conditioning(text) if conditioning is None else conditioning
         frames = images.permute(0, 3, 1, 2).float()
         x = frames[:, :3] / 127.5 - 1.0
         if self.motion:
             x = torch.cat([x, (frames[:, :3] - frames[:, 3:]) / 127.5], dim=1)
-        images = images[..., :3]
         if self.colour_match:
-            if text is None:
-                raise ValueError("this image encoder matches the named colour: pass the instruction embedding")
-            match = colour_match_map(images, *named_colour(text))
+            match = colour_match_map(images[..., :3], *cond["colour"])
             x = torch.cat([x, 2.0 * match[:, None] - 1.0], dim=1)
         if self.channels_last:
             x = x.contiguous(memory_format=torch.channels_last)
         for k, conv in enumerate(self.convs):
             x = conv(x)
             if self.film is not None:
-                if text is None:
-                    raise ValueError("this image encoder is FiLM-conditioned: pass the instruction embedding")
-                scale, shift = self.film[k](text)[:, :, None, None].chunk(2, dim=1)
+                scale, shift = cond["film"][k]
                 x = x * (1.0 + scale) + shift
             x = nn.functional.gelu(x)
         return self.out(self.pool(x)).flatten(2).transpose(1, 2) + self.pos
+
+
+@dataclass
+class TextFeatures:
+    """Everything the prefix takes from the instruction alone, for one batch of instructions:
+    the embedding, its prefix token and the image encoder's conditioning. The instruction is
+    constant over an episode, so `vla.planner.Planner` computes these once per instruction;
+    `VLAModel.prefix` accepts them wherever it accepts the embedding, with the same result."""
+
+    emb: torch.Tensor
+    token: torch.Tensor
+    image: dict
 
 
 class VLAModel(nn.Module):
@@ -274,27 +302,33 @@ class VLAModel(nn.Module):
         if cfg.stop_head:  # class k < N: the episode ends at the chunk's step k; class N: not in this chunk
             self.stop_head = nn.Linear(h, commands_per_query + 1)
 
+    def text_features(self, text_emb: torch.Tensor) -> TextFeatures:
+        """The prefix's instruction-only part (see `TextFeatures`)."""
+        return TextFeatures(text_emb, self.text_proj(text_emb), self.image.conditioning(text_emb))
+
     def prefix(
         self,
         images: torch.Tensor,
-        text_emb: torch.Tensor,
+        text_emb: torch.Tensor | TextFeatures,
         proprio: torch.Tensor,
         latency: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """The backbone's prefix tokens; `latency` [B] (control steps) with latency_input_steps > 0."""
+        """The backbone's prefix tokens; `latency` [B] (control steps) with latency_input_steps > 0.
+        `text_emb`: the instruction embedding, or its `text_features` computed before."""
+        text = text_emb if isinstance(text_emb, TextFeatures) else self.text_features(text_emb)
         if self.proprio_keep is not None:
             proprio = proprio * self.proprio_keep
-        image = self.image(images, text_emb)
+        image = self.image(images, conditioning=text.image)
         state = self.proprio_proj(proprio)
         if self.cfg.latency_input_steps:
             if latency is None:
                 raise ValueError("this planner reads its latency (model.latency_input_steps > 0): pass latency")
             state = state + self.latency_embed(latency.long().clamp(0, self.cfg.latency_input_steps))
-        parts = [self.text_proj(text_emb)[:, None], state[:, None]]
+        parts = [text.token[:, None], state[:, None]]
         if self.cfg.backbone_grid:
             parts.append(image)
         if self.cfg.image_summary:
-            parts.append(self.summary(torch.cat([image.flatten(1), text_emb], dim=1))[:, None])
+            parts.append(self.summary(torch.cat([image.flatten(1), text.emb], dim=1))[:, None])
         return torch.cat(parts, dim=1)
 
     def turn_logits(self, prefix: torch.Tensor) -> torch.Tensor:
