@@ -954,3 +954,20 @@ def test_colour_match_map_over_channel_planes_equals_the_per_pixel_formula():
     light = (value[..., 0] / COLOUR_MATCH_DARK).clamp(max=1.0)
     expected = torch.exp(-d2 / (2 * COLOUR_MATCH_SIGMA**2)) * light * named[:, None, None]
     assert torch.equal(colour_match_map(images, rgb, named), expected)
+
+
+def test_bench_times_the_shipped_planners_and_the_speedup_per_block(capsys):
+    import json
+
+    from vla.bench import main
+
+    main(["--variants", "quart,quart-online-10", "--queries", "20", "--turn-seeds", "0", "--data", "/none", "--json"])
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    quart, ours = out["quart"], out["quart-online-10"]
+    assert (quart["tokens_per_query"], quart["commands_per_query"]) == (12, 1)
+    assert ours["commands_per_query"] == 10 and ours["tokens_per_query"] < 12
+    assert ours["commands_per_s"] == pytest.approx(10 / (ours["latency_ms"] / 1e3))
+    assert quart["speedup_vs_quart"] == 1.0 and ours["speedup_vs_quart"] > 1.0
+    blocks = ours["speedup_vs_quart_per_block"]
+    assert blocks["blocks"] == 2 and blocks["p25"] <= blocks["median"] <= blocks["p75"]
+    assert quart["speedup_vs_quart_per_block"]["median"] == 1.0

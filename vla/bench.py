@@ -8,7 +8,9 @@ wall-clock of `Planner.act_raw` over `--queries` queries after warm-up, batch 1;
 variants' queries run in blocks of 10, round-robin, so that they share the machine's
 conditions) with
 `prefill_ms` and `per_token_ms`, `queries_per_s`, `commands_per_s`, `speedup_vs_quart`
-(commands/s over quart's) and the checkpoint's validation decoded-command MAE. With the
+(commands/s over quart's; `speedup_vs_quart_per_block`: its quartiles over the blocks of
+10 queries, each block's two medians measured back to back, the spread that the machine's
+drift puts on the one figure) and the checkpoint's validation decoded-command MAE. With the
 dataset present (`--data`, default data/quard) the shipped planners are also scored on
 the held-out episodes of training: `val_command_mae` (over each variant's whole chunk)
 and `val_first_command_mae` (the first command only: the same horizon for every variant),
@@ -75,8 +77,25 @@ def time_queries(
             planner.act_raw(image, instruction, proprio, earlier)  # re-warm after the other variants
             for _ in range(min(block, queries - start)):
                 commands, info = planner.act_raw(image, instruction, proprio, earlier)
-                runs[v].append({**info, "commands": commands.shape[0]})
+                runs[v].append({**info, "commands": commands.shape[0], "block": start // block})
     return runs
+
+
+def speedup_per_block(runs: dict[str, list[dict]], variant: str, baseline: str = "quart") -> dict:
+    """The speed-up within each block of queries (the variant's commands/s over the
+    baseline's, both medians of that block, run back to back): how much of the run's one
+    figure is the machine's drift. Quartiles over the blocks."""
+
+    def per_block(v: str) -> dict[int, float]:
+        blocks: dict[int, list[dict]] = {}
+        for t in runs[v]:
+            blocks.setdefault(t["block"], []).append(t)
+        return {b: ts[0]["commands"] / float(np.median([t["wall_time_s"] for t in ts])) for b, ts in blocks.items()}
+
+    ours, theirs = per_block(variant), per_block(baseline)
+    ratios = [ours[b] / theirs[b] for b in sorted(ours) if b in theirs]
+    p25, median, p75 = np.percentile(ratios, [25, 50, 75])
+    return {"blocks": len(ratios), "p25": float(p25), "median": float(median), "p75": float(p75)}
 
 
 def bench_variant(planner: Planner, timings: list[dict]) -> dict:
@@ -192,6 +211,7 @@ def main(argv: list[str] | None = None) -> None:
     if "quart" in out:
         for v in out:
             out[v]["speedup_vs_quart"] = out[v]["commands_per_s"] / out["quart"]["commands_per_s"]
+            out[v]["speedup_vs_quart_per_block"] = speedup_per_block(timings, v)
     out["threads"] = args.threads
     print(json.dumps(out) if args.json else json.dumps(out, indent=1))
 
