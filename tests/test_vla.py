@@ -971,3 +971,30 @@ def test_bench_times_the_shipped_planners_and_the_speedup_per_block(capsys):
     blocks = ours["speedup_vs_quart_per_block"]
     assert blocks["blocks"] == 2 and blocks["p25"] <= blocks["median"] <= blocks["p75"]
     assert quart["speedup_vs_quart_per_block"]["median"] == 1.0
+
+
+def test_beam_selection_script_scores_greedy_as_the_bench_does(tmp_path):
+    """scripts/beam_selection.py: its greedy figure is vla.bench's unshifted validation MAE on
+    the same frames, no chooser among the beams beats the oracle, and one beam is greedy."""
+    import importlib.util
+
+    from vla.bench import validation_scores
+
+    spec = importlib.util.spec_from_file_location("beams", Path(__file__).parents[1] / "scripts/beam_selection.py")
+    beams = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(beams)
+    for seed in range(8):
+        fake_episode(tmp_path, "go_to", seed, steps=40)
+    torch.manual_seed(0)
+    vocab = BinVocab()
+    planner = Planner(
+        VLAModel(VLAConfig(variant="quart", **TINY), vocab.vocab_size, 12), vocab, text_encoder=HashingEncoder()
+    )
+    planner.info = {}
+    out = beams.beam_scores(planner, str(tmp_path), beams=3, frames=32)
+    assert out["frames"] > 0
+    bench = validation_scores(planner, str(tmp_path), 32)
+    assert out["greedy_mae"] == pytest.approx(bench["val_command_mae_unshifted"])
+    assert out["oracle_mae"] <= min(out["most_likely_mae"], out["min_bayes_risk_mae"]) + 1e-7
+    one = beams.beam_scores(planner, str(tmp_path), beams=1, frames=32)  # one beam is greedy decoding
+    assert one["most_likely_mae"] == pytest.approx(one["greedy_mae"]) == pytest.approx(one["oracle_mae"])
