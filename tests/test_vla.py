@@ -998,3 +998,18 @@ def test_beam_selection_script_scores_greedy_as_the_bench_does(tmp_path):
     assert out["oracle_mae"] <= min(out["most_likely_mae"], out["min_bayes_risk_mae"]) + 1e-7
     one = beams.beam_scores(planner, str(tmp_path), beams=1, frames=32)  # one beam is greedy decoding
     assert one["most_likely_mae"] == pytest.approx(one["greedy_mae"]) == pytest.approx(one["oracle_mae"])
+
+
+def test_planner_rejects_float_images_and_misshapen_inputs_before_answering():
+    vocab = BinVocab()
+    torch.manual_seed(0)
+    model = VLAModel(VLAConfig(variant="quart", **TINY), vocab.vocab_size, 12)
+    planner = Planner(model, vocab, text_encoder=HashingEncoder())
+    image, proprio = np.zeros((64, 64, 3), np.uint8), np.zeros(23, np.float32)
+    assert planner.act_raw(image, "go to the red ball", proprio)[0].shape == (1, 12)
+    with pytest.raises(ValueError, match="uint8"):
+        planner.act_raw(image.astype(np.float32) / 255.0, "go to the red ball", proprio)
+    with pytest.raises(ValueError, match="proprio must have shape \\(23,\\)"):
+        planner.act_raw(image, "go to the red ball", proprio[:22])
+    with pytest.raises(ValueError, match="instruction must be a string"):
+        planner.act_raw(image, None, proprio)

@@ -169,6 +169,17 @@ class Planner:
         for name, frame in (("image", image), ("previous_image", previous_image)):
             if frame is not None and np.shape(frame) != (size, size, 3):
                 raise ValueError(f"{name} must be {size}x{size}x3, got {tuple(np.shape(frame))}")
+            if frame is not None and np.asarray(frame).dtype != np.uint8:
+                # a float image in [0, 1] would pass as a near-black uint8 one and be answered wrongly
+                dtype = np.asarray(frame).dtype
+                raise ValueError(f"{name} must be uint8 RGB (0-255) as the camera renders it, got {dtype}")
+        if not isinstance(instruction, str):
+            raise ValueError(f"instruction must be a string, got {type(instruction).__name__}")
+        if np.shape(proprio) != (self.model.cfg.proprio_dim,):
+            raise ValueError(
+                f"proprio must have shape ({self.model.cfg.proprio_dim},) (the task's proprioception, "
+                f"tasks.PROPRIO_DIM), got {tuple(np.shape(proprio))}"
+            )
         if self.previous_frame_steps:
             image = np.concatenate([image, image if previous_image is None else previous_image], axis=-1)
         img = torch.as_tensor(np.asarray(image), device=self.device)[None]
