@@ -28,7 +28,7 @@ from acd.metrics import reconstruction_metrics
 from acd.model import ACDConfig, ACDModel
 from acd.tokenizer import ACDTokenizer
 from locomotion.config import RunCfg
-from locomotion.io import save_resume_checkpoint, training_cli
+from locomotion.io import load_resume_checkpoint, save_resume_checkpoint, training_cli
 
 
 @dataclass
@@ -115,11 +115,7 @@ def train(cfg: ACDRunConfig, resume: bool = False) -> Path:
     start_epoch, best, elapsed0 = 0, math.inf, 0.0
     ckpt = run / "checkpoint.pt"
     if resume:
-        if not ckpt.exists():
-            raise FileNotFoundError(f"--resume: no checkpoint at {ckpt}")
-        blob = torch.load(ckpt, map_location=device, weights_only=True)
-        model.load_state_dict(blob["model"])
-        opt.load_state_dict(blob["optimizer"])
+        blob = load_resume_checkpoint(run, model, opt, device)
         start_epoch, best, elapsed0 = blob["epoch"] + 1, blob["best"], blob["elapsed"]
         print(f"resumed at epoch {start_epoch}")
     writer = SummaryWriter(str(run))

@@ -29,6 +29,36 @@ def save_resume_checkpoint(
     return atomic_torch_save({**blob, **extra}, path)
 
 
+class CheckpointError(RuntimeError):
+    """A checkpoint file is missing, corrupt, of the wrong kind, or does not fit the model it is
+    loaded into (the walker's file, a `--resume` checkpoint)."""
+
+
+def load_resume_checkpoint(
+    run: str | Path, model: torch.nn.Module, optimizer: torch.optim.Optimizer, device: str | torch.device = "cpu"
+) -> dict:
+    """The counterpart of `save_resume_checkpoint` for `--resume`: loads `run`/checkpoint.pt into
+    `model` and `optimizer` and returns it (the stage reads its step or epoch, best and elapsed).
+    A missing file is `FileNotFoundError`; a corrupt one, or one written for another config (other
+    shapes), is `CheckpointError` naming the file; the file itself is left as it is."""
+    ckpt = Path(run) / "checkpoint.pt"
+    if not ckpt.exists():
+        raise FileNotFoundError(f"--resume: no checkpoint at {ckpt}")
+    try:
+        blob = torch.load(ckpt, map_location=device, weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - any unpickling failure means a bad file
+        raise CheckpointError(f"--resume: {ckpt} is corrupt or not a torch file: {exc}") from exc
+    try:
+        model.load_state_dict(blob["model"])
+        optimizer.load_state_dict(blob["optimizer"])
+    except (KeyError, RuntimeError, ValueError, TypeError) as exc:
+        raise CheckpointError(
+            f"--resume: {ckpt} does not fit this run's model or optimiser (written with another config? "
+            f"start a new train.experiment instead): {exc}"
+        ) from exc
+    return blob
+
+
 def load_checked(path: str | Path, fmt: str, error: type[Exception], what: str, hint: str = "") -> dict:
     """`torch.load(weights_only=True)` a dict tagged ``format=fmt``; any problem is `error` naming the file."""
     path = Path(path)

@@ -16,15 +16,11 @@ import torch
 from torch import nn
 
 from locomotion import constants as C
-from locomotion.io import load_checked
+from locomotion.io import CheckpointError, load_checked
 from locomotion.kinematics import ACTOR_OBS_DIM
 
 WALKER_FORMAT = "quart-walker-v1"
 SHIPPED_WALKER = Path(__file__).parent / "assets" / "walker.pt"
-
-
-class CheckpointError(RuntimeError):
-    """A checkpoint file is missing, corrupt, or of the wrong kind."""
 
 
 class WalkerPolicy(nn.Module):

@@ -41,3 +41,31 @@ def test_bad_walker_files_are_clear_errors(tmp_path):
     torch.save({"weights": torch.zeros(3)}, foreign)
     with pytest.raises(CheckpointError, match="not a valid walker checkpoint"):
         load_walker(foreign)
+
+
+def test_resume_checkpoint_round_trips_and_a_bad_one_is_a_clear_error(tmp_path):
+    """The helper both planner and tokenizer training resume through: a missing, corrupt or
+    mismatched (another config's) checkpoint is a clear error naming the file."""
+    import pytest
+    import torch
+
+    from locomotion.io import CheckpointError, load_resume_checkpoint, save_resume_checkpoint
+
+    model = torch.nn.Linear(4, 3)
+    opt = torch.optim.AdamW(model.parameters(), lr=1e-3)
+    model(torch.ones(2, 4)).sum().backward()
+    opt.step()
+    save_resume_checkpoint(tmp_path / "checkpoint.pt", model, opt, best=0.5, elapsed=12.0, step=7)
+    fresh = torch.nn.Linear(4, 3)
+    fresh_opt = torch.optim.AdamW(fresh.parameters(), lr=1e-3)
+    blob = load_resume_checkpoint(tmp_path, fresh, fresh_opt)
+    assert (blob["step"], blob["best"], blob["elapsed"]) == (7, 0.5, 12.0)
+    assert torch.equal(fresh.weight, model.weight) and fresh_opt.state_dict()["state"][0]["step"] == 1
+    with pytest.raises(FileNotFoundError, match="no checkpoint"):
+        load_resume_checkpoint(tmp_path / "elsewhere", fresh, fresh_opt)
+    wider = torch.nn.Linear(4, 5)
+    with pytest.raises(CheckpointError, match="another config"):
+        load_resume_checkpoint(tmp_path, wider, torch.optim.AdamW(wider.parameters()))
+    (tmp_path / "checkpoint.pt").write_bytes(b"half a file")
+    with pytest.raises(CheckpointError, match="corrupt"):
+        load_resume_checkpoint(tmp_path, fresh, fresh_opt)

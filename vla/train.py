@@ -31,7 +31,7 @@ from tqdm import tqdm
 from acd.data import split_episodes
 from locomotion import commands as cmds
 from locomotion.config import RunCfg
-from locomotion.io import save_resume_checkpoint, training_cli
+from locomotion.io import load_resume_checkpoint, save_resume_checkpoint, training_cli
 from tasks.dataset import load_manifest
 from vla.data import PlannerData
 from vla.model import VLAConfig, stop_classes
@@ -358,11 +358,7 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
     step, best, elapsed0 = 0, math.inf, 0.0
     ckpt = run / "checkpoint.pt"
     if resume:
-        if not ckpt.exists():
-            raise FileNotFoundError(f"--resume: no checkpoint at {ckpt}")
-        blob = torch.load(ckpt, map_location=device, weights_only=True)
-        model.load_state_dict(blob["model"])
-        opt.load_state_dict(blob["optimizer"])
+        blob = load_resume_checkpoint(run, model, opt, device)
         step, best, elapsed0 = blob["step"], blob["best"], blob["elapsed"]
     writer = SummaryWriter(str(run)) if rank == 0 else None
     if step == 0 and tc.turn_pretrain_steps > 0:
