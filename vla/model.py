@@ -131,9 +131,14 @@ def colour_match_map(images: torch.Tensor, rgb: torch.Tensor, named: torch.Tenso
     how close each pixel's colour is to the named one, brightness divided out (each RGB over
     its largest channel: shading scales a surface's RGB, this ratio stays), a Gaussian of
     width COLOUR_MATCH_SIGMA; zero where the instruction names no colour."""
-    # computed over channel planes [B, 3, H, W]: the reductions over 3 channels then run along
-    # a long axis instead of a 3-long inner one (a third quicker per query, the same values)
-    x = images.permute(0, 3, 1, 2).float().contiguous() / 255.0
+    return colour_match_planes(images.permute(0, 3, 1, 2).float(), rgb, named)
+
+
+def colour_match_planes(planes: torch.Tensor, rgb: torch.Tensor, named: torch.Tensor) -> torch.Tensor:
+    """`colour_match_map` of the frame as float channel planes [B, 3, H, W] (0-255), the form the
+    image encoder already holds. Over planes the reductions over 3 channels run along a long axis
+    instead of a 3-long inner one (quicker per query, the same values)."""
+    x = planes.contiguous() / 255.0
     value = x.amax(dim=1, keepdim=True)
     pixel = x / value.clamp(min=1e-3)
     target = rgb / rgb.amax(dim=-1, keepdim=True).clamp(min=1e-3)
@@ -222,7 +227,7 @@ class ImageEncoder(nn.Module):
         if self.motion:
             x = torch.cat([x, (frames[:, :3] - frames[:, 3:]) / 127.5], dim=1)
         if self.colour_match:
-            match = colour_match_map(images[..., :3], *cond["colour"])
+            match = colour_match_planes(frames[:, :3], *cond["colour"])
             x = torch.cat([x, 2.0 * match[:, None] - 1.0], dim=1)
         if self.channels_last:
             x = x.contiguous(memory_format=torch.channels_last)

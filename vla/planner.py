@@ -163,7 +163,8 @@ class Planner:
     ) -> tuple[np.ndarray, dict]:
         """`previous_image`: the frame `previous_frame_steps` earlier, for a planner that reads
         one (None: there is none yet, the current frame stands in); ignored by the others.
-        Runs in inference mode (no autograd bookkeeping per op: 8-10% quicker answers)."""
+        Runs in inference mode: no autograd bookkeeping per op (BENCHMARKS.md, "The instruction
+        once per instruction, and inference mode")."""
         t0 = time.perf_counter()
         size = self.model.cfg.image_size
         for name, frame in (("image", image), ("previous_image", previous_image)):
