@@ -18,9 +18,11 @@ so any decoder error below 1.0 snaps back exactly; the bench reports the exact-m
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import islice
 
 import torch
 from torch import nn
+from torch.nn import functional as F
 from vector_quantize_pytorch import ResidualVQ
 
 from locomotion import commands as cmds
@@ -130,6 +132,42 @@ class ACDModel(nn.Module):
 
     def tokens_to_indices(self, tokens: torch.Tensor) -> torch.Tensor:
         return tokens.reshape(tokens.shape[0], self.cfg.latent_steps, self.cfg.num_quantizers)
+
+    def decode_tokens(
+        self, tokens: torch.Tensor, first_stage: tuple[torch.Tensor, torch.Tensor] | None = None
+    ) -> torch.Tensor:
+        """LongTensor [B, C * N_q] codes in [0, K) -> [B, N, 12] normalised.
+
+        Without `first_stage`: `decode_latent(lookup(...))`, differentiable. With this model's
+        `first_stage_table()` (frozen weights, inference): the same values up to float rounding
+        (a test checks it) in fewer, cheaper steps. Why: everything before the decoder's first
+        nonlinearity (code lookup, the linear map over time, the first convolution) is linear in
+        the codes, so its output is a sum of one precomputed table row per token and a constant,
+        one `embedding_bag` in place of a lookup, a linear map, a pad and the largest convolution.
+        """
+        if first_stage is None:
+            return self.decode_latent(self.lookup(self.tokens_to_indices(tokens)))
+        table, const = first_stage
+        rows = tokens + torch.arange(tokens.shape[1], device=tokens.device) * self.cfg.codebook_size
+        h = (F.embedding_bag(rows, table, mode="sum") + const).view(tokens.shape[0], -1, self.cfg.chunk_len)
+        for layer in islice(self.decoder, 2, None):  # from the first GELU on
+            h = layer(h)
+        return h.transpose(1, 2)
+
+    @torch.no_grad()
+    def first_stage_table(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """([C * N_q * K, hidden * N], [1, hidden * N]): the decoder's first convolution's output
+        (before its GELU) is the sum of row `j K + code` for each token j (latent step j // N_q,
+        codebook j % N_q) plus the constant; see `decode_tokens`. A snapshot of the current
+        weights (10 MB at the shipped chunk-10 size: 2 x 2 x 512 codes x 128 channels x 10 steps)."""
+        pad, conv = self.decoder[0], self.decoder[1]
+        parts = []
+        for c in range(self.cfg.latent_steps):
+            for layer in self.rvq.layers:
+                h = layer.codebook[:, :, None] * self.from_latent.weight[:, c]  # [K, D, N]: code k at step c
+                parts.append(F.conv1d(pad(h), conv.weight))  # [K, hidden, N], no bias
+        const = conv(pad(self.from_latent.bias.expand(1, self.cfg.dim, -1)))  # the map's bias alone
+        return torch.cat(parts).flatten(1).contiguous(), const.flatten(1)
 
     def lookup(self, indices: torch.Tensor) -> torch.Tensor:
         """[B, C, N_q] indices -> [B, C, D] quantised latents: the sum of each codebook's code.

@@ -34,10 +34,16 @@ def shipped_path(chunk_len: int) -> Path:
 
 
 class ACDTokenizer:
+    """A trained `ACDModel` frozen for use: eval mode, no gradients. Its decoder's first stage
+    is precomputed on the first `decode` (`ACDModel.first_stage_table`) and kept: after changing
+    the model's weights, wrap it in a new tokenizer (`encode`, which may initialise untrained
+    codebooks, and training mode drop the table themselves)."""
+
     def __init__(self, model: ACDModel, device: str | torch.device = "cpu") -> None:
         self.model = model.to(device).eval()
         self.cfg = model.cfg
         self.device = torch.device(device)
+        self._first_stage: tuple[torch.Tensor, torch.Tensor] | None = None
 
     # ---- shape facts the planner needs
     @property
@@ -67,7 +73,8 @@ class ACDTokenizer:
         if x.ndim != 3 or x.shape[1:] != (self.chunk_len, cmds.COMMAND_DIM):
             raise ValueError(f"chunks must have shape [B, {self.chunk_len}, {cmds.COMMAND_DIM}], got {tuple(x.shape)}")
         z = self.model.encode_latent(self.normalize(x))
-        _, indices, _ = self.model.rvq(z)
+        _, indices, _ = self.model.rvq(z)  # initialises the codebooks of an untrained model
+        self._first_stage = None
         return self.model.indices_to_tokens(indices)
 
     @torch.no_grad()
@@ -86,9 +93,11 @@ class ACDTokenizer:
                 raise ValueError(
                     f"token ids must be in [0, {self.codebook_size}); got range [{int(t.min())}, {int(t.max())}]"
                 )
-        t = t.long()
-        zq = self.model.lookup(self.model.tokens_to_indices(t))
-        x = self.denormalize(self.model.decode_latent(zq))
+        if self.model.training:  # someone is training the wrapped model: never a stale table
+            self._first_stage = None
+        elif self._first_stage is None:
+            self._first_stage = self.model.first_stage_table()
+        x = self.denormalize(self.model.decode_tokens(t.long(), self._first_stage))
         return torch.as_tensor(cmds.snap_discrete(x.cpu().numpy()), dtype=torch.float32, device=self.device)
 
     def reconstruct(self, chunks: torch.Tensor | np.ndarray) -> torch.Tensor:

@@ -77,6 +77,27 @@ def test_fast_codebook_lookup_matches_the_rvq():
     torch.testing.assert_close(model.lookup(idx), model.rvq.get_output_from_indices(idx))
 
 
+def test_precomputed_first_stage_decodes_like_the_layers():
+    torch.manual_seed(0)
+    cfg = ACDConfig(chunk_len=10, latent_steps=2, dim=16, hidden=12, codebook_size=32, num_quantizers=3)
+    model = ACDModel(cfg)
+    model.rvq(torch.randn(64, 2, 16))  # initialise the codebooks (k-means on first use)
+    model.eval()
+    tokens = torch.randint(0, 32, (7, cfg.tokens_per_chunk))
+    reference = model.decode_tokens(tokens)  # lookup, linear map over time, every conv
+    torch.testing.assert_close(model.decode_tokens(tokens, model.first_stage_table()), reference)
+    # the tokenizer keeps the table, and drops it when the codebooks change under it
+    tok = ACDTokenizer(ACDModel(cfg))  # untrained: its codebooks are set by its first encode
+    first = tok.decode(tokens)
+    x = torch.tensor(cmds.denormalize(windows(synthetic_episodes(1, length=60), 10)), dtype=torch.float32)
+    tok.encode(x)
+    after = tok.decode(tokens)
+    assert not torch.allclose(first, after)
+    with torch.no_grad():
+        expected = tok.denormalize(tok.model.decode_tokens(tokens))
+    torch.testing.assert_close(after, torch.as_tensor(cmds.snap_discrete(expected.numpy()), dtype=torch.float32))
+
+
 def test_bad_tokens_and_files_are_clear_errors(tmp_path):
     tok = ACDTokenizer(
         ACDModel(ACDConfig(chunk_len=5, latent_steps=1, dim=16, hidden=16, codebook_size=8, kmeans_init=False))
