@@ -971,6 +971,8 @@ def test_bench_times_the_shipped_planners_and_the_speedup_per_block(capsys):
     blocks = ours["speedup_vs_quart_per_block"]
     assert blocks["blocks"] == 2 and blocks["p25"] <= blocks["median"] <= blocks["p75"]
     assert quart["speedup_vs_quart_per_block"]["median"] == 1.0
+    machine = out["machine"]  # the machine's state the timings were taken in
+    assert machine["python_loop_ns"] > 0 and machine["torch_small_op_us"] > 0 and machine["matmul_512_gflops"] > 0
 
 
 def test_beam_selection_script_scores_greedy_as_the_bench_does(tmp_path):

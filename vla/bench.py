@@ -18,6 +18,11 @@ both against the labels the planner was trained on (`target_shift_steps` after t
 and the same against the unshifted commands (`val_command_mae_unshifted`, ...);
 `val_command_mae_per_dim` and `val_command_mae_per_task` (and `_unshifted`) split the
 first by command dimension and by task.
+`machine` (top level, next to `threads`): how fast this machine was at the start of the run,
+in three probes (a pure-Python `s += i` loop in ns per iteration, a tiny torch op in
+microseconds, a 512x512 float32 matrix product in GFLOPS). The speed-up depends on the
+per-call overhead of the planners' many small ops against the fixed costs of an answer, and so
+on the machine's state (BENCHMARKS.md): the probes say which state a result was measured in.
 `--untrained` times freshly initialised models of the shipped configs (latency does not
 depend on the weights) when no trained planners exist yet.
 
@@ -35,6 +40,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import platform
+import time
 from pathlib import Path
 
 import numpy as np
@@ -79,6 +86,33 @@ def time_queries(
                 commands, info = planner.act_raw(image, instruction, proprio, earlier)
                 runs[v].append({**info, "commands": commands.shape[0], "block": start // block})
     return runs
+
+
+def machine_state() -> dict:
+    """The machine's speed now, in three probes (see the module doc): medians of short loops."""
+
+    def median_time(fn, repeats: int) -> float:
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t0)
+        return float(np.median(times))
+
+    def python_loop() -> None:
+        s = 0
+        for i in range(100_000):
+            s += i
+
+    tiny = torch.zeros(4)
+    a, b = torch.randn(512, 512), torch.randn(512, 512)
+    torch.mm(a, b)  # warm-up
+    return {
+        "python_loop_ns": median_time(python_loop, 5) / 100_000 * 1e9,
+        "torch_small_op_us": median_time(lambda: tiny.add(1.0), 2000) * 1e6,
+        "matmul_512_gflops": 2 * 512**3 / median_time(lambda: torch.mm(a, b), 20) / 1e9,
+        "processor": platform.processor() or platform.machine(),
+    }
 
 
 def speedup_per_block(runs: dict[str, list[dict]], variant: str, baseline: str = "quart") -> dict:
@@ -199,6 +233,7 @@ def main(argv: list[str] | None = None) -> None:
 
     torch.set_num_threads(args.threads)
     rng = np.random.default_rng(0)
+    machine = machine_state()
     out = {}
     planners = {v: make(v, args.untrained) for v in args.variants.split(",")}
     timings = time_queries(planners, args.queries, rng)
@@ -213,6 +248,7 @@ def main(argv: list[str] | None = None) -> None:
             out[v]["speedup_vs_quart"] = out[v]["commands_per_s"] / out["quart"]["commands_per_s"]
             out[v]["speedup_vs_quart_per_block"] = speedup_per_block(timings, v)
     out["threads"] = args.threads
+    out["machine"] = machine
     print(json.dumps(out) if args.json else json.dumps(out, indent=1))
 
 
