@@ -44,6 +44,10 @@
 # 0.88); BENCHMARKS.md, "Mixed precision and a hue turn".
 # quart (configs/vla_quart.yaml) uses the same recipe with 11000 steps since the twelfth
 # session (as many as its 45 minutes hold); quart-online-1 still that of 2026-12-14; quart-online-5 that of the fifth session.
+# Since the twenty-fourth session (2026-12-17) precision is auto: bf16 where the device has fast
+# bf16 (the shipped runs' CPU had AMX), fp32 elsewhere (a CPU without bf16 units ran the
+# quart-online-10 recipe at 1.3 steps/s in bf16 against 2.7 in fp32; BENCHMARKS.md, "The ACD
+# decoder's first stage as a table").
 model:
   variant: quart-online-10
   hidden: 256
@@ -74,7 +78,7 @@ train:
   colour_synonyms: 0.5
   hue_share: 0.5
   hue_tasks: [crawl]
-  precision: bf16
+  precision: auto  # bf16 where the CPU / GPU has fast bf16 (the shipped runs: bf16), else fp32
   steps: 13000
   batch_size: 64
   eval_every: 500

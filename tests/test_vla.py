@@ -1015,3 +1015,16 @@ def test_planner_rejects_float_images_and_misshapen_inputs_before_answering():
         planner.act_raw(image, "go to the red ball", proprio[:22])
     with pytest.raises(ValueError, match="instruction must be a string"):
         planner.act_raw(image, None, proprio)
+
+
+def test_auto_precision_is_bf16_only_where_the_device_has_fast_bf16(monkeypatch):
+    from vla.train import resolve_precision
+
+    cpu = torch.device("cpu")
+    assert resolve_precision("fp32", cpu) == "fp32" and resolve_precision("bf16", cpu) == "bf16"
+    monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: False, raising=False)
+    monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: False, raising=False)
+    assert resolve_precision("auto", cpu) == "fp32"
+    monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: True, raising=False)
+    assert resolve_precision("auto", cpu) == "bf16"
+    assert resolve_precision("auto", torch.device("meta")) == "fp32"  # no device it knows: float32

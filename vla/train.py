@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import partial
 from pathlib import Path
 
@@ -38,12 +38,32 @@ from vla.model import VLAConfig, stop_classes
 from vla.planner import answer, build, save_planner
 from vla.text import COLOUR_VARIANTS, make_text_encoder
 
-PRECISIONS = ("fp32", "bf16")
+PRECISIONS = ("fp32", "bf16", "auto")
 
 
 def autocast(device: torch.device | str, precision: str):
     """The training forward pass's precision context (`train.precision`); a no-op for fp32."""
     return torch.autocast(torch.device(device).type, dtype=torch.bfloat16, enabled=precision == "bf16")
+
+
+def has_fast_bf16(device: torch.device) -> bool:
+    """Does `device` compute bfloat16 quicker than float32? A GPU that supports it; a CPU with
+    bf16 units (AMX or AVX512-BF16). On a CPU without them, autocast emulates bf16 and a planner's
+    training step took twice as long as in float32 (BENCHMARKS.md, "The ACD decoder's first stage
+    as a table": 1.3 against 2.7 steps/s)."""
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    if device.type == "cpu":
+        probes = ("_is_amx_tile_supported", "_is_avx512_bf16_supported")  # torch.cpu, torch >= 2.1
+        return any(getattr(torch.cpu, name, lambda: False)() for name in probes)
+    return False
+
+
+def resolve_precision(precision: str, device: torch.device) -> str:
+    """`train.precision` as run: "auto" is "bf16" where the device has fast bf16, else "fp32"."""
+    if precision != "auto":
+        return precision
+    return "bf16" if has_fast_bf16(device) else "fp32"
 
 
 @dataclass
@@ -124,6 +144,8 @@ class VLATrainCfg(RunCfg):
     # weight average and validation stay float32). Why: on a CPU with AMX / AVX512-BF16 (this
     # project's 2-core machine) a step takes 0.8-0.9 of the float32 time, and on a GPU it is
     # the usual mixed precision; on an older CPU without bf16 units it is slower: keep "fp32".
+    # "auto": bf16 where the device has fast bf16 (`has_fast_bf16`), else fp32; the planner's
+    # record (`info["precision"]`) holds the one it ran in.
     precision: str = "fp32"
 
     def __post_init__(self) -> None:
@@ -320,6 +342,7 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
     if world > 1 and not dist.is_initialized():
         dist.init_process_group(backend="nccl" if tc.device.startswith("cuda") else "gloo")
     device = torch.device(f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}" if tc.device == "cuda" else tc.device)
+    tc = replace(tc, precision=resolve_precision(tc.precision, device))
     torch.manual_seed(tc.seed)
     torch.set_num_threads(max(1, tc.torch_threads // world))
     run = Path(tc.log_root) / tc.experiment
@@ -352,7 +375,8 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
     if rank == 0:
         print(
             f"{cfg.model.variant}: {params / 1e6:.2f}M parameters, {len(train_data)} train / "
-            f"{len(val_data)} val samples, {world} process(es)"
+            f"{len(val_data)} val samples, {world} process(es), {tc.precision} "
+            f"(train.precision: {cfg.train.precision})"
         )
     opt = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     step, best, elapsed0 = 0, math.inf, 0.0
