@@ -973,6 +973,7 @@ def test_bench_times_the_shipped_planners_and_the_speedup_per_block(capsys):
     assert quart["speedup_vs_quart_per_block"]["median"] == 1.0
     machine = out["machine"]  # the machine's state the timings were taken in
     assert machine["python_loop_ns"] > 0 and machine["torch_small_op_us"] > 0 and machine["matmul_512_gflops"] > 0
+    assert machine["processor"] and isinstance(machine["cpu_fast_bf16"], bool)
 
 
 def test_beam_selection_script_scores_greedy_as_the_bench_does(tmp_path):

@@ -20,7 +20,8 @@ and the same against the unshifted commands (`val_command_mae_unshifted`, ...);
 first by command dimension and by task.
 `machine` (top level, next to `threads`): how fast this machine was at the start of the run,
 in three probes (a pure-Python `s += i` loop in ns per iteration, a tiny torch op in
-microseconds, a 512x512 float32 matrix product in GFLOPS). The speed-up depends on the
+microseconds, a 512x512 float32 matrix product in GFLOPS), the CPU's model name and whether it
+has fast bf16. The speed-up depends on the
 per-call overhead of the planners' many small ops against the fixed costs of an answer, and so
 on the machine's state (BENCHMARKS.md): the probes say which state a result was measured in.
 `--untrained` times freshly initialised models of the shipped configs (latency does not
@@ -89,7 +90,9 @@ def time_queries(
 
 
 def machine_state() -> dict:
-    """The machine's speed now, in three probes (see the module doc): medians of short loops."""
+    """The machine's speed now, in three probes (see the module doc): medians of short loops;
+    and which CPU it is, with or without fast bf16 (what `train.precision: auto` asks)."""
+    from vla.train import has_fast_bf16
 
     def median_time(fn, repeats: int) -> float:
         times = []
@@ -111,8 +114,20 @@ def machine_state() -> dict:
         "python_loop_ns": median_time(python_loop, 5) / 100_000 * 1e9,
         "torch_small_op_us": median_time(lambda: tiny.add(1.0), 2000) * 1e6,
         "matmul_512_gflops": 2 * 512**3 / median_time(lambda: torch.mm(a, b), 20) / 1e9,
-        "processor": platform.processor() or platform.machine(),
+        "processor": cpu_model(),
+        "cpu_fast_bf16": has_fast_bf16(torch.device("cpu")),
     }
+
+
+def cpu_model() -> str:
+    """The CPU's model name (Linux: /proc/cpuinfo), else what `platform` knows."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
 
 
 def speedup_per_block(runs: dict[str, list[dict]], variant: str, baseline: str = "quart") -> dict:
