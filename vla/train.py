@@ -48,8 +48,8 @@ def autocast(device: torch.device | str, precision: str):
 
 def has_fast_bf16(device: torch.device) -> bool:
     """Does `device` compute bfloat16 quicker than float32? A GPU that supports it; a CPU with
-    bf16 units (AMX or AVX512-BF16). On a CPU without them, autocast emulates bf16 and a planner's
-    training step took twice as long as in float32 (BENCHMARKS.md, "The ACD decoder's first stage
+    bf16 units (AMX or AVX512-BF16). On a CPU without them a planner's bf16 training step
+    took twice as long as in float32 (BENCHMARKS.md, "The ACD decoder's first stage
     as a table": 1.3 against 2.7 steps/s)."""
     if device.type == "cuda":
         return torch.cuda.is_bf16_supported()
