@@ -35,7 +35,7 @@ def shipped_path(chunk_len: int) -> Path:
 
 class ACDTokenizer:
     """A trained `ACDModel` frozen for use: eval mode, no gradients. Its decoder's first stage
-    is precomputed on the first `decode` (`ACDModel.first_stage_table`) and kept: after changing
+    is precomputed once (`first_stage`: at load, or on the first `decode`) and kept: after changing
     the model's weights, wrap it in a new tokenizer (`encode`, which may initialise untrained
     codebooks, and training mode drop the table themselves)."""
 
@@ -93,12 +93,18 @@ class ACDTokenizer:
                 raise ValueError(
                     f"token ids must be in [0, {self.codebook_size}); got range [{int(t.min())}, {int(t.max())}]"
                 )
-        if self.model.training:  # someone is training the wrapped model: never a stale table
+        x = self.denormalize(self.model.decode_tokens(t.long(), self.first_stage()))
+        return torch.as_tensor(cmds.snap_discrete(x.cpu().numpy()), dtype=torch.float32, device=self.device)
+
+    def first_stage(self) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """The decoder's tabulated first stage (`ACDModel.first_stage_table`), built once and kept;
+        None while the wrapped model is in training mode (its weights are changing: decode layer
+        by layer). `load_tokenizer` builds it, so that a planner's first query does not."""
+        if self.model.training:
             self._first_stage = None
         elif self._first_stage is None:
             self._first_stage = self.model.first_stage_table()
-        x = self.denormalize(self.model.decode_tokens(t.long(), self._first_stage))
-        return torch.as_tensor(cmds.snap_discrete(x.cpu().numpy()), dtype=torch.float32, device=self.device)
+        return self._first_stage
 
     def reconstruct(self, chunks: torch.Tensor | np.ndarray) -> torch.Tensor:
         return self.decode(self.encode(chunks))
@@ -144,4 +150,5 @@ def load_tokenizer(chunk_len_or_path: int | str | Path = 10, device: str = "cpu"
         raise TokenizerError(f"{path}: weights do not match the ACD model: {exc}") from exc
     tok = ACDTokenizer(model, device)
     tok.info = blob.get("info", {})
+    tok.first_stage()  # at load (0.14 s at chunk 10 on 2 cores), not in the first query's latency
     return tok
