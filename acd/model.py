@@ -112,20 +112,38 @@ class ACDModel(nn.Module):
         zq, indices, commit = self.rvq(z)
         return self.decode_latent(zq), indices, commit.sum()
 
+    def _weighted_mean(self, err: torch.Tensor) -> torch.Tensor:
+        """Mean of a per-dimension error with the discrete dims weighted `discrete_weight`x."""
+        weights = torch.ones(cmds.COMMAND_DIM, device=err.device)
+        weights[list(cmds.DISCRETE_DIMS)] = self.cfg.discrete_weight
+        return (err * weights).sum(-1).mean() / weights.sum()
+
     def loss(self, x_norm: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """Weighted reconstruction MSE + commitment (the training objective)."""
         rec, indices, commit = self(x_norm)
-        weights = torch.ones(cmds.COMMAND_DIM, device=x_norm.device)
-        weights[list(cmds.DISCRETE_DIMS)] = self.cfg.discrete_weight
         err = (rec - x_norm) ** 2
-        weighted = (err * weights).sum(-1).mean() / weights.sum()
-        mse = err.mean()
+        weighted = self._weighted_mean(err)
         return weighted + commit, {
-            "mse": mse.detach(),
+            "mse": err.mean().detach(),
             "weighted_mse": weighted.detach(),
             "commitment": commit.detach(),
             "indices": indices,
         }
+
+    def decoder_parameters(self) -> list[nn.Parameter]:
+        """The weights that only read the codes: a fine-tune of these keeps every chunk's tokens."""
+        return [*self.from_latent.parameters(), *self.decoder.parameters()]
+
+    def decoder_loss(self, indices: torch.Tensor, x_norm: torch.Tensor) -> tuple[torch.Tensor, dict]:
+        """Weighted L1 of the decoded codes [B, C, N_q] against their chunks: the objective of a
+        decoder-only fine-tune (`acd.train` with `train.decoder_from`). L1 because the
+        planners are scored by the decoded commands' absolute error; the codes are fixed, so
+        no commitment term and no codebook update."""
+        with torch.no_grad():
+            zq = self.lookup(indices)
+        err = (self.decode_latent(zq) - x_norm).abs()
+        weighted = self._weighted_mean(err)
+        return weighted, {"mae": err.mean().detach(), "weighted_mae": weighted.detach()}
 
     def indices_to_tokens(self, indices: torch.Tensor) -> torch.Tensor:
         return indices.reshape(indices.shape[0], -1)

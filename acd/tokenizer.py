@@ -25,6 +25,18 @@ _LOW = torch.tensor(cmds.COMMAND_LOW, dtype=torch.float32)
 _HIGH = torch.tensor(cmds.COMMAND_HIGH, dtype=torch.float32)
 
 
+# the modules that decide a chunk's tokens; the decoder (`from_latent`, `decoder`) only reads them
+TOKEN_MODULES = ("encoder.", "to_latent.", "rvq.")
+
+
+def _hash_state(state: dict[str, torch.Tensor]) -> str:
+    digest = hashlib.sha256()
+    for k, v in sorted(state.items()):
+        digest.update(k.encode())
+        digest.update(v.detach().reshape(-1).numpy().tobytes())
+    return digest.hexdigest()[:16]
+
+
 class TokenizerError(RuntimeError):
     """A tokenizer file is missing, corrupt or of the wrong kind."""
 
@@ -44,6 +56,7 @@ class ACDTokenizer:
         self.cfg = model.cfg
         self.device = torch.device(device)
         self._first_stage: tuple[torch.Tensor, torch.Tensor] | None = None
+        self.info: dict = {}  # the training run's record, set on load
 
     # ---- shape facts the planner needs
     @property
@@ -119,11 +132,30 @@ class ACDTokenizer:
 
     def fingerprint(self) -> str:
         """A short hash of the stored weights: a planner trained on other tokens can be told apart."""
-        digest = hashlib.sha256()
-        for k, v in sorted(self._stored_state().items()):
-            digest.update(k.encode())
-            digest.update(v.detach().reshape(-1).numpy().tobytes())
-        return digest.hexdigest()[:16]
+        return _hash_state(self._stored_state())
+
+    def token_fingerprint(self) -> str:
+        """A short hash of the weights that decide which tokens a chunk gets (encoder, map to
+        the latent steps, codebooks): equal for tokenizers whose decoders alone differ."""
+        return _hash_state({k: v for k, v in self._stored_state().items() if k.startswith(TOKEN_MODULES)})
+
+    def same_tokens_as(self) -> list[str]:
+        """Fingerprints of the tokenizers whose tokens mean what this one's do: those its decoder
+        was fine-tuned from (`acd.train` with `train.decoder_from`), so a planner trained on
+        their tokens is valid with this one. Checked, not trusted: the recorded token
+        fingerprint must be this tokenizer's own."""
+        parent = self.info.get("decoder_finetuned_from")
+        if not isinstance(parent, dict) or parent.get("token_fingerprint") != self.token_fingerprint():
+            return []
+        return [str(parent["fingerprint"]), *map(str, parent.get("same_tokens_as", []))]
+
+    def lineage(self) -> dict:
+        """What a decoder fine-tuned from this tokenizer records of it (`same_tokens_as`)."""
+        return {
+            "fingerprint": self.fingerprint(),
+            "token_fingerprint": self.token_fingerprint(),
+            "same_tokens_as": self.same_tokens_as(),
+        }
 
     def save(self, path: str | Path, half: bool = True, info: dict | None = None) -> None:
         state = self._stored_state(half)

@@ -8,6 +8,13 @@ expert-like sequences are used instead (tests, quick preset). Loss = reconstruct
 (normalised units) + commitment; AdamW with cosine decay by epoch. TensorBoard: losses,
 lr, validation MAE, codebook usage and perplexity per codebook. Checkpoints every epoch
 (atomic), `--resume`; the best-validation model is exported to `train.export`.
+
+With `train.decoder_from: <tokenizer file>` only that tokenizer's decoder is trained, with
+a weighted L1 loss (the error the planners are scored by) on its fixed codes: every chunk
+keeps its tokens, so planners trained on them stay valid with the result (it records the
+file's fingerprint, `ACDTokenizer.same_tokens_as`), and decode them more exactly:
+
+    python -m acd.train --config configs/acd_chunk10_decoder.yaml
 """
 
 from __future__ import annotations
@@ -26,7 +33,7 @@ from tqdm import tqdm
 from acd.data import dataset_episodes, split_episodes, synthetic_episodes, windows
 from acd.metrics import reconstruction_metrics
 from acd.model import ACDConfig, ACDModel
-from acd.tokenizer import ACDTokenizer
+from acd.tokenizer import ACDTokenizer, load_tokenizer
 from locomotion.config import RunCfg
 from locomotion.io import load_resume_checkpoint, save_resume_checkpoint, training_cli
 
@@ -42,6 +49,7 @@ class ACDTrainCfg(RunCfg):
     val_fraction: float = 0.15
     window_stride: int = 1
     min_lr_ratio: float = 0.05  # cosine decay over `epochs` to lr * min_lr_ratio
+    decoder_from: str = ""  # a tokenizer file: fine-tune only its decoder (L1), its tokens unchanged
 
 
 def lr_at_epoch(epoch: int, tc: ACDTrainCfg) -> float:
@@ -83,6 +91,24 @@ def code_stats(indices: torch.Tensor, codebook_size: int) -> tuple[np.ndarray, n
 
 
 @torch.no_grad()
+def code_indices(model: ACDModel, data: torch.Tensor, batch: int = 4096) -> torch.Tensor:
+    """[B, C, N_q] codes of normalised chunks, computed in eval mode (no codebook update)."""
+    model.eval()
+    return torch.cat([model(data[i : i + batch])[1] for i in range(0, len(data), batch)])
+
+
+def load_parent(cfg: ACDRunConfig) -> ACDTokenizer:
+    """The tokenizer whose decoder `train.decoder_from` fine-tunes; its model must be `cfg.model`."""
+    parent = load_tokenizer(cfg.train.decoder_from)
+    if asdict(parent.cfg) != asdict(cfg.model):
+        raise ValueError(
+            f"train.decoder_from {cfg.train.decoder_from}: its model config {asdict(parent.cfg)} is not "
+            f"the run's model config {asdict(cfg.model)}"
+        )
+    return parent
+
+
+@torch.no_grad()
 def evaluate(model: ACDModel, data: torch.Tensor, batch: int = 4096) -> tuple[dict, np.ndarray, np.ndarray]:
     model.eval()
     recs, idxs = [], []
@@ -110,14 +136,24 @@ def train(cfg: ACDRunConfig, resume: bool = False) -> Path:
     print(f"ACD chunk {cfg.model.chunk_len}: {source}; {len(train_x)} train / {len(val_x)} val windows")
     device = torch.device(tc.device)
     train_x, val_x = train_x.to(device), val_x.to(device)
-    model = ACDModel(cfg.model).to(device)
-    opt = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
+    parent = load_parent(cfg) if tc.decoder_from else None
+    model = (parent.model if parent is not None else ACDModel(cfg.model)).to(device)
+    params = model.decoder_parameters() if parent is not None else list(model.parameters())
+    model.requires_grad_(parent is None)
+    for p in params:
+        p.requires_grad_(True)
+    opt = torch.optim.AdamW(params, lr=tc.lr, weight_decay=tc.weight_decay)
     start_epoch, best, elapsed0 = 0, math.inf, 0.0
     ckpt = run / "checkpoint.pt"
     if resume:
         blob = load_resume_checkpoint(run, model, opt, device)
         start_epoch, best, elapsed0 = blob["epoch"] + 1, blob["best"], blob["elapsed"]
         print(f"resumed at epoch {start_epoch}")
+    lineage: dict = {}
+    if parent is not None:
+        lineage = {"decoder_finetuned_from": {**parent.lineage(), "path": str(tc.decoder_from)}}
+        train_codes = code_indices(model, train_x)
+        print(f"fine-tuning the decoder of {tc.decoder_from} (its {len(params)} tensors; tokens fixed)")
     writer = SummaryWriter(str(run))
     gen = torch.Generator(device="cpu").manual_seed(tc.seed + start_epoch)
     t0 = time.time()
@@ -130,20 +166,29 @@ def train(cfg: ACDRunConfig, resume: bool = False) -> Path:
             group["lr"] = lr_at_epoch(epoch, tc)
         writer.add_scalar("train/lr", opt.param_groups[0]["lr"], epoch)
         perm = torch.randperm(len(train_x), generator=gen).to(device)
+        # every epoch (saving the best model puts it in eval mode, which would stop the
+        # codebooks' EMA updates); a decoder fine-tune keeps the quantiser in eval mode
+        model.train()
+        if parent is not None:
+            model.rvq.eval()
         bar = tqdm(range(steps_per_epoch), desc=f"epoch {epoch}", leave=False)
         for b in bar:
-            x = train_x[perm[b * tc.batch_size : (b + 1) * tc.batch_size]]
-            loss, parts = model.loss(x)
-            mse, commit = parts["mse"], parts["commitment"]
+            rows = perm[b * tc.batch_size : (b + 1) * tc.batch_size]
+            if parent is None:
+                loss, parts = model.loss(train_x[rows])
+                scalars = {"mse": parts["mse"], "commitment": parts["commitment"]}
+            else:
+                loss, parts = model.decoder_loss(train_codes[rows], train_x[rows])
+                scalars = {"mae": parts["mae"]}
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
             step = epoch * steps_per_epoch + b
             if b % 10 == 0:
                 writer.add_scalar("loss/total", loss.item(), step)
-                writer.add_scalar("loss/mse", mse.item(), step)
-                writer.add_scalar("loss/commitment", commit.item(), step)
-                bar.set_postfix(mse=f"{mse.item():.2e}")
+                for k, v in scalars.items():
+                    writer.add_scalar(f"loss/{k}", v.item(), step)
+                bar.set_postfix({k: f"{v.item():.2e}" for k, v in scalars.items()})
         metrics, usage, perplexity = evaluate(model, val_x)
         for k in ("mae", "psnr", "uqi", "aki"):
             writer.add_scalar(f"val/{k}", metrics[k], epoch)
@@ -162,8 +207,12 @@ def train(cfg: ACDRunConfig, resume: bool = False) -> Path:
                 "train_windows": len(train_x),
                 "val_windows": len(val_x),
                 "val_episodes": [int(i) for i in va_idx],
+                **lineage,
             }
-            ACDTokenizer(model).save(run / "tokenizer.pt", info=info)
+            tok = ACDTokenizer(model)
+            if parent is not None and tok.token_fingerprint() != lineage["decoder_finetuned_from"]["token_fingerprint"]:
+                raise RuntimeError("the decoder fine-tune changed the weights that decide the tokens")
+            tok.save(run / "tokenizer.pt", info=info)
         elapsed = elapsed0 + time.time() - t0
         save_resume_checkpoint(ckpt, model, opt, best, elapsed, epoch=epoch, config=json.dumps(asdict(cfg)))
     writer.close()

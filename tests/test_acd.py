@@ -149,6 +149,31 @@ def test_quick_training_run(tmp_path):
     assert tok.chunk_len == 5
 
 
+def test_decoder_finetune_keeps_the_tokens_and_lowers_the_error(tmp_path):
+    """`train.decoder_from`: the decoder alone learns (L1); every chunk keeps its tokens, the
+    result names its parent (a planner trained on the parent's tokens is valid with it) and a
+    parent of another model config is a clear error."""
+    from acd.train import ACDRunConfig, train
+
+    base = "configs/acd_quick.yaml"
+    parent_file = train(load_config(ACDRunConfig, base, [f"train.log_root={tmp_path}"])) / "tokenizer.pt"
+    parent = load_tokenizer(parent_file)
+    overrides = [f"train.log_root={tmp_path}", "train.experiment=dec", f"train.decoder_from={parent_file}"]
+    child = load_tokenizer(train(load_config(ACDRunConfig, base, overrides + ["train.epochs=4"])) / "tokenizer.pt")
+    x = torch.tensor(cmds.denormalize(windows(synthetic_episodes(3, seed=5, length=80), 5)), dtype=torch.float32)
+    assert torch.equal(child.encode(x), parent.encode(x))
+    assert child.token_fingerprint() == parent.token_fingerprint()
+    assert child.fingerprint() != parent.fingerprint()
+    assert child.same_tokens_as() == [parent.fingerprint()]
+    assert child.info["val"]["mae"] < parent.info["val"]["mae"]  # the same validation windows
+    # a record whose token weights are not this tokenizer's is not believed
+    tampered = load_tokenizer(parent_file)
+    tampered.info = {"decoder_finetuned_from": {**child.info["decoder_finetuned_from"], "token_fingerprint": "0" * 16}}
+    assert tampered.same_tokens_as() == []
+    with pytest.raises(ValueError, match="model config"):
+        train(load_config(ACDRunConfig, base, overrides + ["train.experiment=dec2", "model.hidden=16"]))
+
+
 @pytest.mark.parametrize("chunk", [1, 5, 10])
 def test_shipped_tokenizer_matches_its_config(chunk):
     """configs/acd_chunk<N>.yaml must describe the tokenizer that acd/assets/acd_chunk<N>.pt holds."""

@@ -128,6 +128,28 @@ def test_planner_trained_on_other_tokens_is_clear_error(tmp_path):
     assert tok.fingerprint() != tiny_acd_vocab().tok.fingerprint()
 
 
+def test_a_decoder_finetune_keeps_the_planners_valid():
+    """A tokenizer whose decoder alone was fine-tuned (`acd.train`, `train.decoder_from`) accepts
+    planners trained on its parent's tokens; one whose token-deciding weights differ does not."""
+    import copy
+
+    parent = tiny_acd_vocab()
+    trained_on = parent.fingerprint()
+
+    def derived(change: str) -> ACDVocab:
+        model = copy.deepcopy(parent.tok.model)
+        with torch.no_grad():
+            getattr(model, change)[1].weight.add_(0.1)
+        tok = ACDTokenizer(model)
+        tok.info = {"decoder_finetuned_from": parent.tok.lineage()}
+        return ACDVocab(tok)
+
+    child = derived("decoder")
+    assert child.fingerprint() != trained_on and child.accepts(trained_on)
+    assert not derived("encoder").accepts(trained_on)
+    assert not BinVocab().accepts(trained_on)
+
+
 def make_fake_dataset(root, n=4, turn=0.0):
     """`n` go_to episodes of 40 steps, 8 random frames; with `turn`, even seeds turn left, odd right."""
     for seed in range(n):

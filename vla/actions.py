@@ -36,6 +36,10 @@ class _Vocab:
         """Identifies the token meaning; a planner is only valid with the vocabulary it was trained on."""
         raise NotImplementedError
 
+    def accepts(self, trained_on: str) -> bool:
+        """Whether a planner trained on the vocabulary with fingerprint `trained_on` is valid with this one."""
+        return trained_on == self.fingerprint()
+
     @cached_property
     def _ranges(self) -> torch.Tensor:
         """[tokens_per_query, 2] allowed (lo, hi) per position: one vectorised test per answer."""
@@ -101,6 +105,10 @@ class ACDVocab(_Vocab):
 
     def fingerprint(self) -> str:
         return f"acd-{self.tok.fingerprint()}"
+
+    def accepts(self, trained_on: str) -> bool:
+        """Also the tokenizers this one's decoder was fine-tuned from: their tokens mean the same."""
+        return super().accepts(trained_on) or trained_on in {f"acd-{f}" for f in self.tok.same_tokens_as()}
 
     def allowed_range(self, position: int) -> tuple[int, int]:
         q = position % self.nq

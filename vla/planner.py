@@ -235,7 +235,7 @@ def load_planner(
             f"{model.tokens_per_query})"
         )
     trained_on = blob.get("vocab_fingerprint")
-    if trained_on is not None and trained_on != vocab.fingerprint():
+    if trained_on is not None and not vocab.accepts(trained_on):
         raise PlannerError(
             f"{path} was trained on action tokens {trained_on!r}, but the current tokenizer gives "
             f"{vocab.fingerprint()!r}: retrain the planner (python -m vla.train) or restore its tokenizer"
