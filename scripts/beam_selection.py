@@ -6,7 +6,11 @@ the `--beams` most likely answers; each is decoded into commands and scored agai
 expert's chunk. Reported, as the decoded-command MAE in normalised units: greedy decoding (what
 the planners do), the most likely beam, the best beam (an oracle: what a perfect chooser could
 reach) and the minimum-Bayes-risk beam (the one with the least mean L1 distance to the other
-beams' commands, the choice that needs no labels).
+beams' commands, the choice that needs no labels). `expected` decodes greedy answers where the
+model is unsure by their token distributions instead of the chosen ids: for quart's bins the
+median of each dimension's bin distribution (the least expected absolute error), for ACD tokens
+the probability-weighted mean of the last codebook's codes (the fine residual) inside the ACD
+decoder's linear first stage (`ACDModel.first_stage_table`).
 
     python scripts/beam_selection.py --planner quart-online-10 --beams 4 --frames 512 --json
 """
@@ -20,6 +24,7 @@ import numpy as np
 import torch
 
 from locomotion import commands as cmds
+from vla.actions import BinVocab
 from vla.model import stop_flags
 from vla.planner import TERMINATE, Planner, answer, load_planner
 
@@ -48,6 +53,39 @@ def beam_search(model, batch: dict, allowed: list[tuple[int, int]], beams: int):
     return ids, scores, None if stop is None else stop.reshape(b, beams, -1)[:, 0]
 
 
+def greedy_distributions(model, batch: dict, allowed: list[tuple[int, int]]):
+    """The greedy answer's ids [B, T] and, per position, the allowed ids' probabilities [B, hi - lo]."""
+    b, t = batch["targets"].shape[0], len(allowed)
+    ids, probs = torch.zeros(b, t, dtype=torch.long), []
+    for pos, (lo, hi) in enumerate(allowed):
+        logits = model(batch["images"], batch["text"], batch["proprio"], ids, latency=batch["latency"])
+        probs.append(torch.softmax(logits[:, pos, lo:hi].float(), -1))
+        ids[:, pos] = probs[-1].argmax(-1) + lo
+    return ids, probs
+
+
+@torch.no_grad()
+def expected_commands(vocab, ids: torch.Tensor, probs: list[torch.Tensor]) -> torch.Tensor:
+    """[B, N, 12] physical commands of the `expected` decode (module doc)."""
+    if isinstance(vocab, BinVocab):
+        centres = (torch.arange(vocab.num_bins) + 0.5) / vocab.num_bins
+        median = torch.stack([centres[(p.cumsum(-1) < 0.5).sum(-1).clamp(max=vocab.num_bins - 1)] for p in probs], -1)
+        x = vocab._low + median * (vocab._high - vocab._low)
+        return torch.as_tensor(cmds.snap_discrete(x.numpy()), dtype=torch.float32)[:, None]
+    tok, k, nq = vocab.tok, vocab.K, vocab.nq
+    table, const = tok.first_stage()
+    codes = ids - vocab._offset_ids
+    h = const.expand(len(ids), -1).clone()
+    for j, p in enumerate(probs):
+        rows = table[j * k : (j + 1) * k]
+        h += p @ rows if j % nq == nq - 1 else rows[codes[:, j]]
+    h = h.view(len(ids), -1, tok.chunk_len)
+    for layer in list(tok.model.decoder)[2:]:  # from the first GELU on, as `ACDModel.decode_tokens`
+        h = layer(h)
+    x = tok.denormalize(h.transpose(1, 2))
+    return torch.as_tensor(cmds.snap_discrete(x.numpy()), dtype=torch.float32)
+
+
 def beam_scores(planner: Planner, data_root: str, beams: int, frames: int, batch_size: int = 64) -> dict:
     """The four decoded-command MAEs (see the module doc) over up to `frames` held-out frames."""
     from vla.data import PlannerData
@@ -66,7 +104,8 @@ def beam_scores(planner: Planner, data_root: str, beams: int, frames: int, batch
     )
     idx = np.unique(np.linspace(0, len(data) - 1, min(len(data), frames)).astype(int))
     model, vocab = planner.model.eval(), planner.vocab
-    errors: dict[str, list[np.ndarray]] = {k: [] for k in ("greedy", "most_likely", "oracle", "min_bayes_risk")}
+    keys = ("greedy", "most_likely", "oracle", "min_bayes_risk", "expected")
+    errors: dict[str, list[np.ndarray]] = {k: [] for k in keys}
     with torch.inference_mode():
         for s in range(0, len(idx), batch_size):
             batch = data.batch(idx[s : s + batch_size], planner.device)
@@ -86,6 +125,10 @@ def beam_scores(planner: Planner, data_root: str, beams: int, frames: int, batch
             errors["most_likely"].append(err[:, 0])
             errors["oracle"].append(err.min(1))
             errors["min_bayes_risk"].append(err[rows, spread.argmin(1)])
+            expected = expected_commands(vocab, *greedy_distributions(model, batch, planner.allowed))
+            if stop is not None:
+                expected[..., TERMINATE] = stop_flags(stop).float()
+            errors["expected"].append(np.abs(cmds.normalize(expected.numpy()) - target).mean((1, 2)))
     out = {f"{k}_mae": float(np.concatenate(v).mean()) for k, v in errors.items()}
     return {"variant": planner.name, "beams": beams, "frames": len(idx), **out}
 

@@ -1023,6 +1023,11 @@ def test_beam_selection_script_scores_greedy_as_the_bench_does(tmp_path):
     assert out["oracle_mae"] <= min(out["most_likely_mae"], out["min_bayes_risk_mae"]) + 1e-7
     one = beams.beam_scores(planner, str(tmp_path), beams=1, frames=32)  # one beam is greedy decoding
     assert one["most_likely_mae"] == pytest.approx(one["greedy_mae"]) == pytest.approx(one["oracle_mae"])
+    # the expected decode of a certain answer (one-hot distributions) is that answer's decode
+    for v in (vocab, tiny_acd_vocab()):
+        ids = torch.stack([torch.randint(lo, hi, (5,)) for lo, hi in v._ranges.tolist()], 1)
+        probs = [torch.nn.functional.one_hot(ids[:, p] - lo, hi - lo).float() for p, (lo, hi) in enumerate(v._ranges)]
+        torch.testing.assert_close(beams.expected_commands(v, ids, probs), v.decode(ids), atol=1e-5, rtol=0)
 
 
 def test_planner_rejects_float_images_and_misshapen_inputs_before_answering():
