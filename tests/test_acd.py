@@ -149,6 +149,22 @@ def test_quick_training_run(tmp_path):
     assert tok.chunk_len == 5
 
 
+def test_every_training_step_runs_in_training_mode(tmp_path, monkeypatch):
+    """Saving the best model puts it in eval mode; the next epochs must not train with frozen
+    codebooks (the EMA updates and dead-code replacement run only in training mode)."""
+    from acd.train import ACDRunConfig, train
+
+    modes, original = [], ACDModel.loss
+
+    def recording(self, x):
+        modes.append((self.training, self.rvq.training))
+        return original(self, x)
+
+    monkeypatch.setattr(ACDModel, "loss", recording)
+    train(load_config(ACDRunConfig, "configs/acd_quick.yaml", [f"train.log_root={tmp_path}", "train.epochs=3"]))
+    assert len(modes) >= 3 and all(m == (True, True) for m in modes)
+
+
 def test_decoder_finetune_keeps_the_tokens_and_lowers_the_error(tmp_path):
     """`train.decoder_from`: the decoder alone learns (L1); every chunk keeps its tokens, the
     result names its parent (a planner trained on the parent's tokens is valid with it) and a
