@@ -167,8 +167,13 @@ class ACDModel(nn.Module):
             return self.decode_latent(self.lookup(self.tokens_to_indices(tokens)))
         table, const = first_stage
         rows = tokens + torch.arange(tokens.shape[1], device=tokens.device) * self.cfg.codebook_size
-        h = (F.embedding_bag(rows, table, mode="sum") + const).view(tokens.shape[0], -1, self.cfg.chunk_len)
-        for layer in islice(self.decoder, 2, None):  # from the first GELU on
+        return self.decode_first_stage(F.embedding_bag(rows, table, mode="sum") + const)
+
+    def decode_first_stage(self, h: torch.Tensor) -> torch.Tensor:
+        """[B, hidden * N] output of the decoder's first convolution (before its GELU: a sum of
+        `first_stage_table` rows) -> [B, N, 12] normalised: the decoder from its first GELU on."""
+        h = h.view(h.shape[0], -1, self.cfg.chunk_len)
+        for layer in islice(self.decoder, 2, None):
             h = layer(h)
         return h.transpose(1, 2)
 

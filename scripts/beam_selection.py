@@ -79,10 +79,7 @@ def expected_commands(vocab, ids: torch.Tensor, probs: list[torch.Tensor]) -> to
     for j, p in enumerate(probs):
         rows = table[j * k : (j + 1) * k]
         h += p @ rows if j % nq == nq - 1 else rows[codes[:, j]]
-    h = h.view(len(ids), -1, tok.chunk_len)
-    for layer in list(tok.model.decoder)[2:]:  # from the first GELU on, as `ACDModel.decode_tokens`
-        h = layer(h)
-    x = tok.denormalize(h.transpose(1, 2))
+    x = tok.denormalize(tok.model.decode_first_stage(h))
     return torch.as_tensor(cmds.snap_discrete(x.numpy()), dtype=torch.float32)
 
 
