@@ -150,6 +150,44 @@ def test_a_decoder_finetune_keeps_the_planners_valid():
     assert not BinVocab().accepts(trained_on)
 
 
+def test_a_planner_trained_on_a_tokenizer_file_loads_with_it(tmp_path):
+    """`train.tokenizer`: a planner trained on a tokenizer that is not the shipped one records
+    the file and loads with it (the shipped tokens are not its tokens); without the file it is a
+    clear error, and the option is refused where it means nothing."""
+    from locomotion.config import ConfigError
+    from vla.train import VLARunConfig, train
+
+    make_fake_dataset(tmp_path / "ds")
+    tiny_acd_vocab().tok.save(tmp_path / "tok.pt")
+    over = [
+        f"train.data={tmp_path / 'ds'}",
+        f"train.log_root={tmp_path}",
+        "model.variant=quart-online-10",
+        f"train.tokenizer={tmp_path / 'tok.pt'}",
+    ]
+    run = train(load_config(VLARunConfig, "configs/vla_quick.yaml", over))
+    planner = load_planner(run / "planner.pt")
+    assert planner.tokenizer_file == tmp_path / "tok.pt"
+    described = planner.describe()
+    assert described["tokenizer_file"] == str(tmp_path / "tok.pt")
+    assert described["vocab_fingerprint"] == described["trained_vocab_fingerprint"] == planner.vocab.fingerprint()
+    commands, info = planner.act_raw(np.zeros((64, 64, 3), np.uint8), "go to the red ball", np.zeros(23))
+    assert commands.shape == (10, 12) and info["tokens"] == 4
+    (tmp_path / "tok.pt").rename(tmp_path / "moved.pt")
+    with pytest.raises(PlannerError, match="tok.pt"):
+        load_planner(run / "planner.pt")
+    assert load_planner(run / "planner.pt", tokenizer=tmp_path / "moved.pt").tokenizer_file == tmp_path / "moved.pt"
+    with pytest.raises(PlannerError, match="trained on action tokens"):
+        load_planner(run / "planner.pt", tokenizer=tmp_path / "other.pt")  # a file that is not there
+    with pytest.raises(ConfigError, match="no tokenizer"):
+        load_config(VLARunConfig, "configs/vla_quick.yaml", [f"train.tokenizer={tmp_path / 'moved.pt'}"])
+    with pytest.raises(ConfigError, match="not a file"):
+        load_config(VLARunConfig, "configs/vla_quick.yaml", [*over[:3], f"train.tokenizer={tmp_path / 'nope.pt'}"])
+    tiny_acd_vocab(chunk_len=5, latent=1).tok.save(tmp_path / "tok5.pt")
+    with pytest.raises(PlannerError, match="10-command chunks"):
+        load_planner(run / "planner.pt", tokenizer=tmp_path / "tok5.pt")
+
+
 def make_fake_dataset(root, n=4, turn=0.0):
     """`n` go_to episodes of 40 steps, 8 random frames; with `turn`, even seeds turn left, odd right."""
     for seed in range(n):

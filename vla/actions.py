@@ -128,14 +128,18 @@ class ACDVocab(_Vocab):
 
 
 def make_vocab(variant: str, tokenizer_source=None):
-    """'quart' -> BinVocab; 'quart-online-N' -> ACDVocab over the shipped chunk-N tokenizer."""
+    """'quart' -> BinVocab; 'quart-online-N' -> ACDVocab over the shipped chunk-N tokenizer, or
+    over the tokenizer file `tokenizer_source` (its chunks must be N long)."""
     if variant == "quart":
         return BinVocab()
     if variant.startswith("quart-online-"):
         from acd import load_tokenizer
 
         n = int(variant.rsplit("-", 1)[1])
-        return ACDVocab(load_tokenizer(tokenizer_source if tokenizer_source is not None else n))
+        tok = load_tokenizer(tokenizer_source if tokenizer_source is not None else n)
+        if tok.chunk_len != n:
+            raise ValueError(f"{variant} reads {n}-command chunks; tokenizer {tokenizer_source} has {tok.chunk_len}")
+        return ACDVocab(tok)
     raise ValueError(f"unknown variant {variant!r}")
 
 

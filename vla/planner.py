@@ -96,6 +96,8 @@ class Planner:
         self.info: dict = {}  # the training run's record (step, val scores, target_shift_steps), set on load
         self.latency_steps: int | None = None  # the delay a latency-reading planner is told; None = as trained
         self.source: Path | None = None  # the file it was loaded from, if any
+        self.trained_fingerprint: str | None = None  # the tokens it was trained on (from its file)
+        self.tokenizer_file: Path | None = None  # the tokenizer it decodes with, if not the shipped one
         self._text_cache: dict[str, TextFeatures] = {}
 
     def reset(self, task=None) -> None:
@@ -108,8 +110,12 @@ class Planner:
             "variant": self.name,
             "tokens_per_query": self.vocab.tokens_per_query,
             "commands_per_query": self.vocab.commands_per_query,
-            "vocab_fingerprint": self.vocab.fingerprint(),
+            "vocab_fingerprint": self.vocab.fingerprint(),  # the tokenizer it decodes with
         }
+        if self.trained_fingerprint is not None:
+            out["trained_vocab_fingerprint"] = self.trained_fingerprint  # differs for a decoder fine-tune
+        if self.tokenizer_file is not None:
+            out["tokenizer_file"] = str(self.tokenizer_file)
         if self.source is not None:
             out["file"] = str(self.source)
             out["file_sha256"] = hashlib.sha256(Path(self.source).read_bytes()).hexdigest()[:16]
@@ -212,10 +218,47 @@ _UPGRADED_KEYS = {
 }
 
 
+def _trained_vocab(cfg: VLAConfig, blob: dict, path: Path, tokenizer: str | Path | None):
+    """The action vocabulary a planner file was trained on. `tokenizer` (a file) if given;
+    else the shipped tokenizer, or, where its tokens are not the ones the planner was trained
+    on, the tokenizer file its training run recorded (`train.tokenizer`). Returns the vocab
+    and the tokenizer file it came from (None: the shipped one)."""
+    from acd import TokenizerError
+
+    trained_on = blob.get("vocab_fingerprint")
+    recorded = (blob.get("info") or {}).get("tokenizer_file")
+    sources: list = [tokenizer] if tokenizer is not None else [None]
+    if tokenizer is None and recorded and cfg.variant != "quart":
+        sources.append(recorded)
+    tried = []
+    for source in sources:
+        try:
+            vocab = make_vocab(cfg.variant, source)
+        except TokenizerError as exc:
+            tried.append(str(exc))
+            continue
+        except ValueError as exc:  # a tokenizer of another chunk length
+            raise PlannerError(f"{path}: {exc}") from exc
+        if trained_on is None or vocab.accepts(trained_on):
+            return vocab, source
+        tried.append(f"{source or 'the shipped tokenizer'} gives tokens {vocab.fingerprint()!r}")
+    raise PlannerError(
+        f"{path} was trained on action tokens {trained_on!r}"
+        + (f" of {recorded}" if recorded else "")
+        + f", but {'; '.join(tried)}: retrain the planner (python -m vla.train) or restore its tokenizer"
+    )
+
+
 def load_planner(
-    variant_or_path: str | Path, device: str = "cpu", expect_variant: str | None = None, text_encoder=None
+    variant_or_path: str | Path,
+    device: str = "cpu",
+    expect_variant: str | None = None,
+    text_encoder=None,
+    tokenizer: str | Path | None = None,
 ) -> Planner:
-    """Load a shipped planner by variant name, or a checkpoint file by path."""
+    """Load a shipped planner by variant name, or a checkpoint file by path. `tokenizer`: an
+    ACD tokenizer file to decode with instead of the one the planner names (its tokens must
+    be the planner's, or a decoder fine-tune of them)."""
     if isinstance(variant_or_path, str) and variant_or_path in VARIANTS:
         path, expect_variant = shipped_path(variant_or_path), variant_or_path
     else:
@@ -227,18 +270,13 @@ def load_planner(
         raise PlannerError(str(exc)) from exc
     if expect_variant is not None and cfg.variant != expect_variant:
         raise PlannerError(f"{path} holds a {cfg.variant!r} planner, not {expect_variant!r}")
-    model, vocab = build(cfg)
+    vocab, tokenizer_file = _trained_vocab(cfg, blob, path, tokenizer)
+    model = VLAModel(cfg, vocab.vocab_size, vocab.tokens_per_query, vocab.commands_per_query)
     if model.vocab_size != blob["vocab_size"] or model.tokens_per_query != blob["tokens_per_query"]:
         raise PlannerError(
             f"{path}: its action vocabulary ({blob['vocab_size']} ids, {blob['tokens_per_query']} "
             f"per query) does not match the current tokenizer ({model.vocab_size}, "
             f"{model.tokens_per_query})"
-        )
-    trained_on = blob.get("vocab_fingerprint")
-    if trained_on is not None and not vocab.accepts(trained_on):
-        raise PlannerError(
-            f"{path} was trained on action tokens {trained_on!r}, but the current tokenizer gives "
-            f"{vocab.fingerprint()!r}: retrain the planner (python -m vla.train) or restore its tokenizer"
         )
     state = {_UPGRADED_KEYS.get(k, k): v for k, v in blob["state_dict"].items()}
     try:
@@ -248,4 +286,6 @@ def load_planner(
     planner = Planner(model, vocab, device, text_encoder)
     planner.info = blob.get("info", {})
     planner.source = path
+    planner.trained_fingerprint = blob.get("vocab_fingerprint")
+    planner.tokenizer_file = None if tokenizer_file is None else Path(tokenizer_file)
     return planner

@@ -147,6 +147,11 @@ class VLATrainCfg(RunCfg):
     # "auto": bf16 where the device has fast bf16 (`has_fast_bf16`), else fp32; the planner's
     # record (`info["precision"]`) holds the one it ran in.
     precision: str = "fp32"
+    # An ACD tokenizer file to train on instead of the shipped one (e.g. a fresh `acd.train`
+    # run): a new tokenizer is tried without overwriting `acd/assets`. The planner records the
+    # file, and `vla.planner.load_planner` loads it from there wherever the shipped tokenizer's
+    # tokens are not the ones it was trained on. "" = the shipped tokenizer.
+    tokenizer: str = ""
 
     def __post_init__(self) -> None:
         from tasks import TASKS
@@ -178,6 +183,8 @@ class VLATrainCfg(RunCfg):
             raise ValueError(f"train.ema_decay must be in [0, 1), got {self.ema_decay}")
         if self.start_seconds <= 0:
             raise ValueError(f"train.start_seconds must be > 0, got {self.start_seconds}")
+        if self.tokenizer and not Path(self.tokenizer).is_file():
+            raise ValueError(f"train.tokenizer {self.tokenizer!r} is not a file (train one: python -m acd.train)")
         unknown = [t for t in [*self.tasks, *(self.instruction_swap_tasks or []), *self.hue_tasks] if t not in TASKS]
         if unknown:
             raise ValueError(
@@ -198,6 +205,8 @@ class VLARunConfig:
             )
         if self.train.colour_synonyms > 0 and self.model.text_encoder != "minilm+colour":
             raise ValueError("train.colour_synonyms > 0 needs model.text_encoder: minilm+colour (it reads the RGB)")
+        if self.train.tokenizer and not self.model.variant.startswith("quart-online-"):
+            raise ValueError(f"train.tokenizer is for the ACD variants; {self.model.variant!r} has no tokenizer")
         if self.model.stop_head and self.train.stop_weight == 0:
             raise ValueError("model.stop_head: true needs train.stop_weight > 0 (the head is trained by it alone)")
         told = self.model.latency_input_steps
@@ -348,7 +357,7 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
     run = Path(tc.log_root) / tc.experiment
     run.mkdir(parents=True, exist_ok=True)
     text = make_text_encoder(cfg.model.text_encoder)
-    model, vocab = build(cfg.model)
+    model, vocab = build(cfg.model, tc.tokenizer or None)
     train_eps, val_eps = episode_split(tc.data, tc.val_fraction, tc.seed)
     extra = [(root, *episode_split(root, tc.val_fraction, tc.seed)) for root in tc.extra_data]
     only = tc.tasks or None
@@ -480,6 +489,8 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
                     "seed": tc.seed,
                     "val_fraction": tc.val_fraction,
                 }
+                if tc.tokenizer:
+                    info["tokenizer_file"] = tc.tokenizer
                 if metrics["command_mae"] < best:
                     best = metrics["command_mae"]
                     save_planner(run / "planner.pt", scored, info, vocab=vocab)
