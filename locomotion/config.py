@@ -108,11 +108,32 @@ def _check_value(value: Any, hint: Any, where: str) -> Any:
     return value
 
 
+_GENERATED = {"__init__", "__repr__", "__eq__", "__hash__", "__setattr__", "__delattr__"}
+
+
+def _type_hints(cls: type) -> dict[str, Any]:
+    """`get_type_hints(cls)`, also where the class's module ran as `__main__` under a runner that
+    keeps its own `__main__` (`python -m cProfile -m vla.train`): the string annotations are then
+    resolved in the namespace a method written in the class body was defined in."""
+    try:
+        return get_type_hints(cls)
+    except NameError:
+        for klass in cls.__mro__:
+            for value in vars(klass).values():
+                fn = value.fget if isinstance(value, property) else getattr(value, "__func__", value)
+                if callable(fn) and hasattr(fn, "__globals__") and fn.__name__ not in _GENERATED:
+                    try:
+                        return get_type_hints(cls, globalns=fn.__globals__)
+                    except NameError:
+                        continue
+        raise
+
+
 def from_dict(cls: type[T], data: dict[str, Any], where: str = "config") -> T:
     """Build dataclass `cls` from `data`, rejecting unknown keys and ill-typed values."""
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: expected a mapping, got {type(data).__name__}")
-    hints = get_type_hints(cls)
+    hints = _type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - set(fields))
     if unknown:

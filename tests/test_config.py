@@ -64,3 +64,30 @@ def test_shipped_walker_configs_load(tmp_path):
 def test_bad_values_are_rejected():
     with pytest.raises(ConfigError, match="gait"):
         from_dict(WalkerEnvCfg, {"gait_probs": {"gallop": 1.0}})
+
+
+def test_a_config_class_run_as_main_under_a_profiler_still_validates():
+    """`python -m cProfile -m vla.train` runs the module as `__main__` while `sys.modules["__main__"]`
+    stays the profiler's: the string annotations must still resolve (they did not, a NameError)."""
+    import textwrap
+
+    namespace = {"__name__": "__main__"}
+    source = """
+        from __future__ import annotations
+        import dataclasses
+
+        @dataclasses.dataclass
+        class Inner:
+            x: int = 1
+
+        @dataclasses.dataclass
+        class Outer:
+            inner: Inner = dataclasses.field(default_factory=Inner)
+
+            def __post_init__(self) -> None:
+                pass
+    """
+    exec(textwrap.dedent(source), namespace)
+    assert from_dict(namespace["Outer"], {"inner": {"x": 2}}).inner.x == 2
+    with pytest.raises(ConfigError, match="x"):
+        from_dict(namespace["Outer"], {"inner": {"x": "two"}})
