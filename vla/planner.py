@@ -105,7 +105,8 @@ class Planner:
 
     def describe(self) -> dict:
         """Which planner this is, for a results file: variant, answer shape, the file and its
-        hash, the tokens it was trained on, the training step it was exported at."""
+        hash, the tokenizer that decodes (and, loaded from a file, the tokens it was trained on:
+        they differ under a decoder fine-tune), the training step it was exported at."""
         out = {
             "variant": self.name,
             "tokens_per_query": self.vocab.tokens_per_query,
