@@ -155,6 +155,7 @@ def test_a_planner_trained_on_a_tokenizer_file_loads_with_it(tmp_path):
     the file and loads with it (the shipped tokens are not its tokens); without the file it is a
     clear error, and the option is refused where it means nothing."""
     from locomotion.config import ConfigError
+    from locomotion.io import CheckpointError
     from vla.train import VLARunConfig, train
 
     make_fake_dataset(tmp_path / "ds")
@@ -183,6 +184,14 @@ def test_a_planner_trained_on_a_tokenizer_file_loads_with_it(tmp_path):
         load_config(VLARunConfig, "configs/vla_quick.yaml", [f"train.tokenizer={tmp_path / 'moved.pt'}"])
     with pytest.raises(ConfigError, match="not a file"):
         load_config(VLARunConfig, "configs/vla_quick.yaml", [*over[:3], f"train.tokenizer={tmp_path / 'nope.pt'}"])
+    # --resume on other tokens (another tokenizer file) is refused, not trained on
+    other = tiny_acd_vocab().tok
+    with torch.no_grad():
+        next(other.model.encoder.parameters()).add_(1.0)
+    other.save(tmp_path / "other_tokens.pt")
+    resumed = [*over[:3], f"train.tokenizer={tmp_path / 'other_tokens.pt'}", "train.steps=9"]
+    with pytest.raises(CheckpointError, match="trained on action tokens"):
+        train(load_config(VLARunConfig, "configs/vla_quick.yaml", resumed), resume=True)
     tiny_acd_vocab(chunk_len=5, latent=1).tok.save(tmp_path / "tok5.pt")
     with pytest.raises(PlannerError, match="10-command chunks"):
         load_planner(run / "planner.pt", tokenizer=tmp_path / "tok5.pt")

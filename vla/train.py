@@ -31,7 +31,7 @@ from tqdm import tqdm
 from acd.data import split_episodes
 from locomotion import commands as cmds
 from locomotion.config import RunCfg
-from locomotion.io import load_resume_checkpoint, save_resume_checkpoint, training_cli
+from locomotion.io import CheckpointError, load_resume_checkpoint, save_resume_checkpoint, training_cli
 from tasks.dataset import load_manifest
 from vla.data import PlannerData
 from vla.model import VLAConfig, stop_classes
@@ -393,6 +393,12 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
     if resume:
         blob = load_resume_checkpoint(run, model, opt, device)
         step, best, elapsed0 = blob["step"], blob["best"], blob["elapsed"]
+        if blob.get("vocab_fingerprint", vocab.fingerprint()) != vocab.fingerprint():
+            # other tokens under the same shapes (another train.tokenizer, a swapped asset)
+            raise CheckpointError(
+                f"--resume: {ckpt} was trained on action tokens {blob['vocab_fingerprint']!r}, this run's "
+                f"tokenizer gives {vocab.fingerprint()!r} (train.tokenizer as in the first run?)"
+            )
     writer = SummaryWriter(str(run)) if rank == 0 else None
     if step == 0 and tc.turn_pretrain_steps > 0:
         pretrain_turn(model, train_data, starts, tc, device, rank, writer)
@@ -415,6 +421,7 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
 
     def save_checkpoint() -> None:
         extra = {"ema": ema.state_dict()} if ema is not None else {}
+        extra["vocab_fingerprint"] = vocab.fingerprint()  # --resume refuses other tokens
         save_resume_checkpoint(ckpt, model, opt, best, elapsed0 + time.time() - t0, step=step, **extra)
 
     while step < tc.steps:
