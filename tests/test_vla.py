@@ -118,6 +118,8 @@ def test_planner_trained_on_other_tokens_is_clear_error(tmp_path):
     model = VLAModel(VLAConfig(variant="quart", **TINY), vocab.vocab_size, vocab.tokens_per_query)
     save_planner(tmp_path / "same.pt", model, vocab=vocab)
     assert load_planner(tmp_path / "same.pt").name == "quart"
+    with pytest.raises(PlannerError, match="no tokenizer file"):
+        load_planner(tmp_path / "same.pt", tokenizer="acd/assets/acd_chunk10.pt")
     save_planner(tmp_path / "other.pt", model, vocab=OtherVocab())
     with pytest.raises(PlannerError, match="trained on action tokens 'bins-128'"):
         load_planner(tmp_path / "other.pt")

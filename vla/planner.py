@@ -226,6 +226,8 @@ def _trained_vocab(cfg: VLAConfig, blob: dict, path: Path, tokenizer: str | Path
     and the tokenizer file it came from (None: the shipped one)."""
     from acd import TokenizerError
 
+    if tokenizer is not None and cfg.variant == "quart":
+        raise PlannerError(f"{path}: a quart planner decodes bins, it takes no tokenizer file")
     trained_on = blob.get("vocab_fingerprint")
     recorded = (blob.get("info") or {}).get("tokenizer_file")
     sources: list = [tokenizer] if tokenizer is not None else [None]
