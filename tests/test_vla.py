@@ -152,6 +152,26 @@ def test_a_decoder_finetune_keeps_the_planners_valid():
     assert not BinVocab().accepts(trained_on)
 
 
+def test_a_recorded_relative_tokenizer_path_is_found_from_another_directory(tmp_path, monkeypatch):
+    """`train.tokenizer` given relative to where training ran: the planner also records the
+    absolute path, so it loads from any working directory; where neither is there, a clear error."""
+    vocab = tiny_acd_vocab()
+    (tmp_path / "train_dir").mkdir()
+    vocab.tok.save(tmp_path / "train_dir" / "tok.pt")
+    model = VLAModel(VLAConfig(variant="quart-online-10", **TINY), vocab.vocab_size, vocab.tokens_per_query)
+    info = {"tokenizer_file": "tok.pt", "tokenizer_file_resolved": str(tmp_path / "train_dir" / "tok.pt")}
+    save_planner(tmp_path / "p.pt", model, info, vocab=vocab)
+    monkeypatch.chdir(tmp_path / "train_dir")
+    assert load_planner(tmp_path / "p.pt").tokenizer_file == Path("tok.pt")
+    monkeypatch.chdir(tmp_path)
+    loaded = load_planner(tmp_path / "p.pt")
+    assert loaded.tokenizer_file == tmp_path / "train_dir" / "tok.pt"
+    assert loaded.vocab.fingerprint() == vocab.fingerprint()
+    (tmp_path / "train_dir" / "tok.pt").unlink()
+    with pytest.raises(PlannerError, match="restore its tokenizer"):
+        load_planner(tmp_path / "p.pt")
+
+
 def test_a_planner_trained_on_a_tokenizer_file_loads_with_it(tmp_path):
     """`train.tokenizer`: a planner trained on a tokenizer that is not the shipped one records
     the file and loads with it (the shipped tokens are not its tokens); without the file it is a
@@ -171,6 +191,7 @@ def test_a_planner_trained_on_a_tokenizer_file_loads_with_it(tmp_path):
     run = train(load_config(VLARunConfig, "configs/vla_quick.yaml", over))
     planner = load_planner(run / "planner.pt")
     assert planner.tokenizer_file == tmp_path / "tok.pt"
+    assert planner.info["tokenizer_file_resolved"] == str((tmp_path / "tok.pt").resolve())
     described = planner.describe()
     assert described["tokenizer_file"] == str(tmp_path / "tok.pt")
     assert described["vocab_fingerprint"] == described["trained_vocab_fingerprint"] == planner.vocab.fingerprint()

@@ -229,10 +229,15 @@ def _trained_vocab(cfg: VLAConfig, blob: dict, path: Path, tokenizer: str | Path
     if tokenizer is not None and cfg.variant == "quart":
         raise PlannerError(f"{path}: a quart planner decodes bins, it takes no tokenizer file")
     trained_on = blob.get("vocab_fingerprint")
-    recorded = (blob.get("info") or {}).get("tokenizer_file")
+    info = blob.get("info") or {}
+    recorded = info.get("tokenizer_file")
     sources: list = [tokenizer] if tokenizer is not None else [None]
     if tokenizer is None and recorded and cfg.variant != "quart":
+        # the path as given to vla.train (relative to where it ran), else that path made absolute
         sources.append(recorded)
+        resolved = info.get("tokenizer_file_resolved")
+        if resolved and resolved != recorded and not Path(recorded).is_file():
+            sources.append(resolved)
     tried = []
     for source in sources:
         try:

@@ -496,8 +496,9 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
                     "seed": tc.seed,
                     "val_fraction": tc.val_fraction,
                 }
-                if tc.tokenizer:
+                if tc.tokenizer:  # as given, and absolute: found again from another directory
                     info["tokenizer_file"] = tc.tokenizer
+                    info["tokenizer_file_resolved"] = str(Path(tc.tokenizer).resolve())
                 if metrics["command_mae"] < best:
                     best = metrics["command_mae"]
                     save_planner(run / "planner.pt", scored, info, vocab=vocab)
