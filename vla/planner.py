@@ -233,11 +233,10 @@ def _trained_vocab(cfg: VLAConfig, blob: dict, path: Path, tokenizer: str | Path
     recorded = info.get("tokenizer_file")
     sources: list = [tokenizer] if tokenizer is not None else [None]
     if tokenizer is None and recorded and cfg.variant != "quart":
-        # the path as given to vla.train (relative to where it ran), else that path made absolute
+        # the path as given to vla.train (relative to where it ran), then that path made absolute
         sources.append(recorded)
-        resolved = info.get("tokenizer_file_resolved")
-        if resolved and resolved != recorded and not Path(recorded).is_file():
-            sources.append(resolved)
+        if info.get("tokenizer_file_resolved"):
+            sources.append(info["tokenizer_file_resolved"])
     tried = []
     for source in sources:
         try:
