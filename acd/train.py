@@ -35,7 +35,7 @@ from acd.metrics import reconstruction_metrics
 from acd.model import ACDConfig, ACDModel
 from acd.tokenizer import ACDTokenizer, load_tokenizer
 from locomotion.config import RunCfg
-from locomotion.io import load_resume_checkpoint, save_resume_checkpoint, training_cli
+from locomotion.io import adamw, load_resume_checkpoint, save_resume_checkpoint, training_cli
 
 
 @dataclass
@@ -142,7 +142,7 @@ def train(cfg: ACDRunConfig, resume: bool = False) -> Path:
     model.requires_grad_(parent is None)
     for p in params:
         p.requires_grad_(True)
-    opt = torch.optim.AdamW(params, lr=tc.lr, weight_decay=tc.weight_decay)
+    opt = adamw(params, lr=tc.lr, weight_decay=tc.weight_decay)
     start_epoch, best, elapsed0 = 0, math.inf, 0.0
     ckpt = run / "checkpoint.pt"
     if resume:

@@ -29,6 +29,19 @@ def save_resume_checkpoint(
     return atomic_torch_save({**blob, **extra}, path)
 
 
+def adamw(params, lr: float, weight_decay: float = 0.01) -> torch.optim.AdamW:
+    """AdamW with PyTorch's fused kernel where the parameters' device has one (CPU, CUDA).
+
+    Why: the default on a CPU steps each parameter tensor with a handful of small ops; in
+    quart-online-10's training step (fp32, a CPU without bf16 units) the optimiser took 47-49
+    of 368-379 ms, fused 17-18 (`scripts/train_step_time.py`; BENCHMARKS.md, "Fused AdamW").
+    The update is the same up to float rounding; a `--resume` checkpoint of either kind loads
+    into the other."""
+    params = list(params)
+    fused = bool(params) and all(p.device.type in ("cpu", "cuda") and p.dtype.is_floating_point for p in params)
+    return torch.optim.AdamW(params, lr=lr, weight_decay=weight_decay, fused=fused or None)
+
+
 class CheckpointError(RuntimeError):
     """A checkpoint file is missing, corrupt, of the wrong kind, or does not fit the model it is
     loaded into (the walker's file, a `--resume` checkpoint)."""

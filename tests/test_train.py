@@ -69,3 +69,35 @@ def test_resume_checkpoint_round_trips_and_a_bad_one_is_a_clear_error(tmp_path):
     (tmp_path / "checkpoint.pt").write_bytes(b"half a file")
     with pytest.raises(CheckpointError, match="corrupt"):
         load_resume_checkpoint(tmp_path, fresh, fresh_opt)
+
+
+def test_the_shared_adamw_is_fused_on_a_cpu_steps_as_the_default_and_resumes_either_kind(tmp_path):
+    """`locomotion.io.adamw` (the planner's and tokenizer's optimiser) uses the fused kernel
+    on a CPU, updates as the default AdamW does up to rounding, and a `--resume` checkpoint
+    written by the default optimiser continues in the fused one."""
+    from locomotion.io import adamw, load_resume_checkpoint, save_resume_checkpoint
+
+    torch.manual_seed(0)
+    ref, fast = torch.nn.Linear(8, 5), torch.nn.Linear(8, 5)
+    fast.load_state_dict(ref.state_dict())
+    ref_opt = torch.optim.AdamW(ref.parameters(), lr=1e-2, weight_decay=0.05)
+    fast_opt = adamw(fast.parameters(), lr=1e-2, weight_decay=0.05)
+    assert fast_opt.defaults["fused"] and not ref_opt.defaults["fused"]
+    x, start = torch.randn(16, 8), ref.weight.detach().clone()
+
+    def step(model, opt):
+        opt.zero_grad()
+        model(x).square().mean().backward()
+        opt.step()
+
+    for _ in range(3):
+        step(ref, ref_opt)
+        step(fast, fast_opt)
+    assert torch.allclose(ref.weight, fast.weight, atol=1e-6) and not torch.allclose(ref.weight, start, atol=1e-3)
+    save_resume_checkpoint(tmp_path / "checkpoint.pt", ref, ref_opt, best=1.0, elapsed=1.0, step=3)
+    resumed = torch.nn.Linear(8, 5)
+    resumed_opt = adamw(resumed.parameters(), lr=1e-2, weight_decay=0.05)
+    load_resume_checkpoint(tmp_path, resumed, resumed_opt)
+    step(ref, ref_opt)
+    step(resumed, resumed_opt)
+    assert torch.allclose(ref.weight, resumed.weight, atol=1e-6)

@@ -31,7 +31,7 @@ from tqdm import tqdm
 from acd.data import split_episodes
 from locomotion import commands as cmds
 from locomotion.config import RunCfg
-from locomotion.io import CheckpointError, load_resume_checkpoint, save_resume_checkpoint, training_cli
+from locomotion.io import CheckpointError, adamw, load_resume_checkpoint, save_resume_checkpoint, training_cli
 from tasks.dataset import load_manifest
 from vla.data import PlannerData
 from vla.model import VLAConfig, stop_classes
@@ -308,7 +308,7 @@ def pretrain_turn(
     if len(pool) == 0:
         raise ValueError("train.turn_pretrain_steps: no turning episode-start frames in the training data")
     params = [*model.image.parameters(), *model.summary.parameters(), *model.turn_head.parameters()]
-    opt = torch.optim.AdamW(params, lr=3e-4, weight_decay=0.05)
+    opt = adamw(params, lr=3e-4, weight_decay=0.05)
     gen = torch.Generator().manual_seed(tc.seed * 1000 + rank + 7)
     rng = np.random.default_rng(tc.seed * 1000 + rank + 7)
     for k in tqdm(range(tc.turn_pretrain_steps), desc="turn pre-training", disable=rank != 0):
@@ -323,6 +323,26 @@ def pretrain_turn(
         opt.step()
         if writer is not None and (k + 1) % 10 == 0:
             writer.add_scalar("pretrain/turn_loss", loss.item(), k + 1)
+
+
+def batch_loss(net, b: dict, tc: VLATrainCfg, model_cfg: VLAConfig, device) -> tuple[torch.Tensor, torch.Tensor, dict]:
+    """One batch's training loss: cross-entropy on the action tokens (teacher forcing), plus
+    the weighted turn and stop heads' losses where the config has them. `tc.precision` as
+    run ("auto" resolved). Returns the loss, the token logits and the named extra losses
+    (logged as train/<name>)."""
+    with autocast(device, tc.precision):
+        logits, heads = net(b["images"], b["text"], b["proprio"], b["targets"], aux=True, latency=b["latency"])
+    logits, heads = logits.float(), {k: v.float() for k, v in heads.items()}
+    loss = torch.nn.functional.cross_entropy(logits.flatten(0, 1), b["targets"].flatten())
+    parts = {}
+    if tc.turn_weight > 0:
+        keep = ~b["swapped"].to(device)
+        parts["turn_loss"] = turn_loss(heads["turn"], b["chunks"].to(device), tc.turn_min_rate, keep)
+        loss = loss + tc.turn_weight * parts["turn_loss"]
+    if model_cfg.stop_head:
+        parts["stop_loss"] = torch.nn.functional.cross_entropy(heads["stop"], stop_classes(b["chunks"]).to(device))
+        loss = loss + tc.stop_weight * parts["stop_loss"]
+    return loss, logits, parts
 
 
 def lr_at(step: int, cfg: VLATrainCfg) -> float:
@@ -387,7 +407,7 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
             f"{len(val_data)} val samples, {world} process(es), {tc.precision} "
             f"(train.precision: {cfg.train.precision})"
         )
-    opt = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
+    opt = adamw(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     step, best, elapsed0 = 0, math.inf, 0.0
     ckpt = run / "checkpoint.pt"
     if resume:
@@ -439,17 +459,7 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
             g["lr"] = lr_at(step, tc)
         idx = sample_batch(rng, len(train_data), tc.batch_size, starts, tc.start_share)
         b = train_data.batch(idx, device, augment=tc.augment, gen=gen, **swap)
-        with autocast(device, tc.precision):
-            logits, heads = net(b["images"], b["text"], b["proprio"], b["targets"], aux=True, latency=b["latency"])
-        logits, heads = logits.float(), {k: v.float() for k, v in heads.items()}
-        loss = torch.nn.functional.cross_entropy(logits.flatten(0, 1), b["targets"].flatten())
-        if tc.turn_weight > 0:
-            keep = ~b["swapped"].to(device)
-            loss_turn = turn_loss(heads["turn"], b["chunks"].to(device), tc.turn_min_rate, keep)
-            loss = loss + tc.turn_weight * loss_turn
-        if cfg.model.stop_head:
-            loss_stop = torch.nn.functional.cross_entropy(heads["stop"], stop_classes(b["chunks"]).to(device))
-            loss = loss + tc.stop_weight * loss_stop
+        loss, logits, parts = batch_loss(net, b, tc, cfg.model, device)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -463,10 +473,8 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
             writer.add_scalar("train/loss", loss.item(), step)
             writer.add_scalar("train/token_accuracy", acc, step)
             writer.add_scalar("train/lr", opt.param_groups[0]["lr"], step)
-            if tc.turn_weight > 0:
-                writer.add_scalar("train/turn_loss", loss_turn.item(), step)
-            if cfg.model.stop_head:
-                writer.add_scalar("train/stop_loss", loss_stop.item(), step)
+            for name, part in parts.items():
+                writer.add_scalar(f"train/{name}", part.item(), step)
             bar.set_postfix(loss=f"{loss.item():.3f}", acc=f"{acc:.2f}")
         if step % tc.eval_every == 0 or step == tc.steps:
             if rank == 0:
