@@ -8,19 +8,48 @@ when the ball started rolling (it is released on the robot's time to reach it), 
 commanded and measured forward speed while the robot was within 2.2 m of the lane before
 the release, and how far past the lane the robot got. A planner that stops before the
 release never sees the ball roll.
+
+It also says where the robot's first stop near the ball came from (the first executed
+forward command under `STOP_VX` within 2.2 m of the lane): the answer that brought it was
+computed on a frame taken some time before or after the ball started rolling. A stop on a
+frame from before the release is anticipation (the planner stops where the ball usually
+rolls), not a reaction to the roll; the last lines count the outcomes of each kind.
 """
 
 from __future__ import annotations
 
 import argparse
+from collections import Counter
 
 import numpy as np
 import torch
 
+from locomotion import constants as LC
 from tasks import make_task
 from tasks.evaluate import build_planner
 from tasks.latency import make_latency
 from tasks.loop import run_episode
+
+STOP_VX = 0.2  # m/s: a forward command below this counts as stopping for the ball
+
+
+def first_stop(res, cross: float, step_starts: list[float], release_t: float | None) -> tuple[str, str]:
+    """(kind, detail) of the first stop within 2.2 m of the ball's lane: whether the answer
+    that brought it was computed on a frame from before or after the ball's release.
+    `step_starts`: the simulated time at the start of each control step."""
+    x = np.array(res.record["position"])[:, 0]
+    vx_cmd = np.array(res.record["commands"])[:, 0]
+    near = np.flatnonzero((x > cross - 2.2) & (vx_cmd < STOP_VX))
+    if len(near) == 0:
+        return "never stopped", ""
+    step = int(near[0])
+    k = int(np.searchsorted(np.asarray(res.arrival_times) - 1e-9, step_starts[step], side="right")) - 1
+    frame_t = res.query_times[k] if k >= 0 else 0.0
+    detail = f"stopped {cross - x[step]:.2f} m before the lane"
+    if release_t is None:
+        return "stopped, never released", detail
+    kind = "stopped on a frame before the release" if frame_t < release_t - 1e-9 else "stopped on a frame after it"
+    return kind, f"{detail}, on the frame of {frame_t - release_t:+.2f} s from the release"
 
 
 def ball_seeds(count: int, seed0: int = 100000) -> list[int]:
@@ -48,9 +77,18 @@ def main(argv: list[str] | None = None) -> None:
     for name in args.planners.split(","):
         planner = build_planner(name)
         latency = make_latency("none" if name == "expert" else args.latency)
+        counts: Counter = Counter()
         for seed in seeds:
             task = make_task("go_avoid", "seen", seed, walker=walker, render=name != "expert")
-            res = run_episode(task, planner, seed, latency=latency)
+            starts: list[float] = []  # simulated time at the start of each control step
+            released: list[float] = []  # ... of the step in which the ball started rolling
+
+            def note_release(task, command, obs, event, starts=starts, released=released):
+                starts.append(task.world.time - LC.CONTROL_DT)
+                if task.ball_release_x is not None and not released:
+                    released.append(starts[-1])
+
+            res = run_episode(task, planner, seed, latency=latency, on_step=note_release)
             cross, release_x = task.layout["cross_x"], task.ball_release_x
             x = np.array(res.record["position"])[:, 0]
             vx_cmd = np.array(res.record["commands"])[:, 0]
@@ -58,13 +96,17 @@ def main(argv: list[str] | None = None) -> None:
             release = "never released" if release_x is None else f"released at {cross - release_x:.2f} m"
             speed = np.diff(x, prepend=x[0]) / 0.02
             outcome = "ok" if res.success else res.failure
+            stop = first_stop(res, cross, starts, released[0] if released else None)
             print(
                 f"{name} seed {seed}: {outcome}, {release} (release time {task.layout['release_time']:.2f} s), "
                 f"before it commanded vx "
                 f"{vx_cmd[before].mean():.2f} m/s, moved {speed[before].mean():.2f} m/s, got to "
-                f"{x.max() - cross:+.2f} m past the lane"
+                f"{x.max() - cross:+.2f} m past the lane; {', '.join(v for v in stop if v)}"
             )
+            counts[(stop[0], outcome)] += 1
             task.close()
+        for (kind, outcome), n in sorted(counts.items()):
+            print(f"  {name}: {kind}: {outcome} {n}")
 
 
 if __name__ == "__main__":

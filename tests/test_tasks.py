@@ -347,3 +347,32 @@ def test_lagged_expert_script_takes_more_answer_shapes(capsys):
     assert out["shapes"]["two"] == {"tokens": 2, "commands": 10}
     assert set(out) >= {"quart", "quart-online-10", "none", "two"}
     assert all(0.0 <= out[s]["go_to"]["success"] <= 1.0 for s in out["shapes"])
+
+
+def test_ball_approach_tells_an_anticipated_stop_from_a_reaction():
+    """scripts/ball_approach.py: the first stop near the ball is traced to the frame its answer
+    was computed on, before the ball's release (anticipation) or after it (a reaction)."""
+    import importlib.util
+    from pathlib import Path
+    from types import SimpleNamespace
+
+    path = Path(__file__).parents[1] / "scripts/ball_approach.py"
+    spec = importlib.util.spec_from_file_location("ball_approach", path)
+    approach = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(approach)
+    starts = [0.02 * i for i in range(100)]
+    x = np.linspace(0.0, 2.0, 100)  # the lane at 2.5 m: within 2.2 m of it from x > 0.3
+
+    def episode(stop_from: int, queries: list[float], arrivals: list[float]):
+        vx = np.where(np.arange(100) >= stop_from, 0.0, 0.7)
+        record = {"position": np.stack([x, 0 * x, 0 * x], 1), "commands": np.stack([vx] + [0 * vx] * 11, 1)}
+        return SimpleNamespace(record=record, query_times=queries, arrival_times=arrivals)
+
+    # answers every 0.5 s, each computed on the frame 0.5 s before it arrives; the ball rolls at 0.9 s
+    queries, arrivals = [0.0, 0.5, 1.0, 1.5], [0.5, 1.0, 1.5, 2.0]
+    kind, detail = approach.first_stop(episode(50, queries, arrivals), 2.5, starts, 0.9)
+    assert kind == "stopped on a frame before the release" and "-0.40 s" in detail  # arrived 1.0 s, frame 0.5 s
+    kind, detail = approach.first_stop(episode(75, queries, arrivals), 2.5, starts, 0.9)
+    assert kind == "stopped on a frame after it" and "+0.10 s" in detail  # arrived 1.5 s, frame 1.0 s
+    assert approach.first_stop(episode(100, queries, arrivals), 2.5, starts, 0.9)[0] == "never stopped"
+    assert approach.first_stop(episode(50, queries, arrivals), 2.5, starts, None)[0] == "stopped, never released"
