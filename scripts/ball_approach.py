@@ -10,7 +10,7 @@ the release, and how far past the lane the robot got. A planner that stops befor
 release never sees the ball roll.
 
 It also says where the robot's first stop near the ball came from (the first executed
-forward command under `STOP_VX` within 2.2 m of the lane): the answer that brought it was
+forward command under `STOP_VX` within 2.2 m of the lane, after it has walked): the answer that brought it was
 computed on a frame taken some time before or after the ball started rolling. A stop on a
 frame from before the release is anticipation (the planner stops where the ball usually
 rolls), not a reaction to the roll; the last lines count the outcomes of each kind.
@@ -39,7 +39,8 @@ def first_stop(res, cross: float, step_starts: list[float], release_t: float | N
     `step_starts`: the simulated time at the start of each control step."""
     x = np.array(res.record["position"])[:, 0]
     vx_cmd = np.array(res.record["commands"])[:, 0]
-    near = np.flatnonzero((x > cross - 2.2) & (vx_cmd < STOP_VX))
+    walked = np.maximum.accumulate(vx_cmd >= STOP_VX)  # not the stand before the first answer
+    near = np.flatnonzero((x > cross - 2.2) & (vx_cmd < STOP_VX) & np.concatenate([[False], walked[:-1]]))
     if len(near) == 0:
         return "never stopped", ""
     step = int(near[0])

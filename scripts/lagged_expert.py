@@ -4,6 +4,7 @@
     python scripts/lagged_expert.py --tasks go_avoid --episodes 48 --release-time 0.8 --json  # one release time
     python scripts/lagged_expert.py --tasks go_avoid --episodes 48 --bar-amplitude 1.5 --bar-period 7 9 --json
     python scripts/lagged_expert.py --tasks go_avoid --episodes 99 --shape two-tokens=2x10 --json  # one more shape
+    python scripts/lagged_expert.py --tasks go_avoid --episodes 99 --ball-count 3 --json  # a row of balls, one rolls
 
 For each planner shape (quart: 12 tokens, one command per answer; quart-online-10: the
 shipped chunk-10 tokenizer's tokens, 10 commands per answer; and no latency) the expert answers with perfect
@@ -38,6 +39,7 @@ def _init(
     release_time: float | None = None,
     bar_amplitude: float | None = None,
     bar_period: tuple[float, float] | None = None,
+    ball_count: int | None = None,
 ) -> None:
     import torch
 
@@ -45,8 +47,8 @@ def _init(
 
     torch.set_num_threads(1)
     _W["walker"] = load_walker(walker)
-    if release_time is not None:  # every ball of go_avoid released this long before it would meet the robot
-        set_ball_release((release_time, release_time))
+    # every ball of go_avoid released this long before it would meet the robot; that many balls
+    set_ball_release(None if release_time is None else (release_time, release_time), ball_count)
     set_bar(bar_amplitude, bar_period)  # another sliding bar where given: a design sweep
 
 
@@ -82,6 +84,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--walker", default=None)
     parser.add_argument("--release-time", type=float, default=None, help="go_avoid: fix the ball's release time (s)")
+    parser.add_argument("--ball-count", type=int, default=None, help="go_avoid: balls beside the path, one rolls")
     parser.add_argument("--bar-amplitude", type=float, default=None, help="go_avoid: bar sweep (m)")
     parser.add_argument(
         "--bar-period", type=float, nargs=2, default=None, metavar=("LO", "HI"), help="go_avoid: bar period (s)"
@@ -100,8 +103,8 @@ def main(argv: list[str] | None = None) -> None:
     make_latency(args.latency)  # an unknown profile is an error before any simulation
     try:  # a bad bar or ball is an error here, before the workers start
         set_bar(args.bar_amplitude, args.bar_period)
-        if args.release_time is not None:
-            set_ball_release((args.release_time, args.release_time))
+        release = None if args.release_time is None else (args.release_time, args.release_time)
+        set_ball_release(release, args.ball_count)
     except ValueError as exc:
         raise SystemExit(str(exc)) from None
     jobs = [
@@ -111,11 +114,13 @@ def main(argv: list[str] | None = None) -> None:
         for seed in range(args.seed, args.seed + args.episodes)
     ]
     t0 = time.time()
-    init_args = (args.walker, args.release_time, args.bar_amplitude, args.bar_period)
+    init_args = (args.walker, args.release_time, args.bar_amplitude, args.bar_period, args.ball_count)
     results = list(run_jobs(_episode, jobs, args.workers, _init, init_args))
     out: dict = {"latency": args.latency, "split": args.split, "episodes": args.episodes}
     if args.release_time is not None:
         out["release_time"] = args.release_time
+    if args.ball_count is not None:
+        out["ball_count"] = args.ball_count
     if args.bar_amplitude is not None:
         out["bar_amplitude"] = args.bar_amplitude
     if args.bar_period is not None:

@@ -19,6 +19,10 @@ separate ``--seed-base`` for noisy episodes so that they add to a clean dataset.
 ``--hesitate S`` adds recovery data for stopping: the first time the expert walks on after
 a stop, the robot keeps standing for a drawn 0 to S seconds while the label already says
 "walk on" (`tasks.experts.Hesitation`).
+
+``--go-avoid-balls K`` collects go_avoid with a row of K look-alike balls of which a drawn
+one rolls (`tasks.go_avoid.set_ball_release`; default 1, the shipped planners' data); the
+go_avoid episodes record it as ``go_avoid_balls``.
 """
 
 from __future__ import annotations
@@ -33,6 +37,7 @@ import numpy as np
 from locomotion import commands as cmds
 from tasks import SPLITS, TASKS, make_task
 from tasks.dataset import FORMAT_VERSION, append_manifest, episode_path, load_manifest, write_episode
+from tasks.go_avoid import set_ball_release
 from tasks.loop import ExpertPlanner, run_episode
 from tasks.parallel import run_jobs
 from tasks.video import VideoRecorder
@@ -48,16 +53,20 @@ def parse_list(value: str, allowed: tuple[str, ...] | list[str], what: str) -> l
     return items
 
 
-def _init_worker(walker: str | None, image_size: int, noise: float = 0.0, hesitate: float = 0.0) -> None:
+def _init_worker(
+    walker: str | None, image_size: int, noise: float = 0.0, hesitate: float = 0.0, go_avoid_balls: int = 1
+) -> None:
     import torch
 
     from locomotion import load_walker
 
+    set_ball_release(count=go_avoid_balls)
     torch.set_num_threads(1)
     _WORKER["walker"] = load_walker(walker)
     _WORKER["image_size"] = image_size
     _WORKER["noise"] = noise
     _WORKER["hesitate"] = hesitate
+    _WORKER["go_avoid_balls"] = go_avoid_balls
 
 
 def collect_one(job: tuple[str, str, int, int, str, bool]) -> dict:
@@ -99,6 +108,7 @@ def collect_one(job: tuple[str, str, int, int, str, bool]) -> dict:
         "hesitation_s": expert.hesitation.total_s,  # the standing added after its first stop
         "referent_xy": [float(v) for v in task.referent_xy()],  # what the instruction names (privileged)
         "version": FORMAT_VERSION,
+        **({"go_avoid_balls": _WORKER["go_avoid_balls"]} if task_name == "go_avoid" else {}),
     }
     path = episode_path(Path(out), task_name, split, seed, res.success)
     write_episode(path, arrays, meta)
@@ -128,6 +138,7 @@ def collect(
     progress: bool = True,
     noise: float = 0.0,
     hesitate: float = 0.0,
+    go_avoid_balls: int = 1,
 ) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     done = {(e["task"], e["split"], e["seed"]) for e in load_manifest(out)}
@@ -147,7 +158,7 @@ def collect(
         jobs,
         workers,
         _init_worker,
-        (walker, image_size, noise, hesitate),
+        (walker, image_size, noise, hesitate, go_avoid_balls),
         desc="collect",
         progress=progress,
         postfix=lambda rs: f"success={sum(r['success'] for r in rs)}/{len(rs)}",
@@ -182,10 +193,15 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--hesitate", type=float, default=0.0, help="max seconds the robot keeps standing after the expert walks on"
     )
+    parser.add_argument(
+        "--go-avoid-balls", type=int, default=1, help="go_avoid: balls beside the path, one rolls (default 1)"
+    )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     if args.noise < 0 or args.hesitate < 0:
         raise SystemExit("--noise and --hesitate must be >= 0")
+    if args.go_avoid_balls < 1:
+        raise SystemExit("--go-avoid-balls must be >= 1")
     tasks = parse_list(args.tasks, list(TASKS), "task(s)")
     splits = parse_list(args.splits, SPLITS, "split(s)")
     stats = collect(
@@ -202,6 +218,7 @@ def main(argv: list[str] | None = None) -> None:
         progress=not args.json,
         noise=args.noise,
         hesitate=args.hesitate,
+        go_avoid_balls=args.go_avoid_balls,
     )
     print(json.dumps(stats) if args.json else "\n".join(f"{k:>18}: {v}" for k, v in stats.items()))
 

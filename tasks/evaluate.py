@@ -10,7 +10,9 @@ the robot does once a chunk runs out. Evaluation seeds are disjoint from the col
 seeds (`--seed`, default 100000). Results (JSON + Markdown table) go to `--out`; with a
 comma list of planners each is evaluated on the same episodes and a comparison table
 (the paper's Table II: success per split and the effective command rate, one row per
-planner) is printed and saved as `compare_<latency>.md`.
+planner) is printed and saved as `compare_<latency>.md`. `--go-avoid-balls K` evaluates
+go_avoid with a row of K look-alike balls of which a drawn one rolls (default 1: the ball
+the shipped planners were trained on; `tasks.go_avoid.set_ball_release`).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ import numpy as np
 import yaml
 
 from tasks import SPLITS, TASKS, make_task
+from tasks.go_avoid import set_ball_release
 from tasks.latency import make_latency
 from tasks.loop import ExpertPlanner, run_episode
 from tasks.parallel import run_jobs
@@ -88,12 +91,15 @@ def load_instructions(path: Path) -> list[dict[str, Any]]:
     return out
 
 
-def _init(planner: str, latency: str, scale: float, hold: str, walker: str | None, image_size: int) -> None:
+def _init(
+    planner: str, latency: str, scale: float, hold: str, walker: str | None, image_size: int, go_avoid_balls: int = 1
+) -> None:
     import torch
 
     from locomotion import load_walker
 
     torch.set_num_threads(1)
+    set_ball_release(count=go_avoid_balls)
     _W.update(
         planner=build_planner(planner),
         latency=make_latency(latency, scale),
@@ -232,8 +238,13 @@ def evaluate(
     out: Path = Path("results"),
     progress: bool = True,
     save: bool = True,
+    go_avoid_balls: int = 1,
 ) -> dict[str, Any]:
-    """Run the suite and return the summary (also saved as JSON + Markdown under `out`)."""
+    """Run the suite and return the summary (also saved as JSON + Markdown under `out`).
+    `go_avoid_balls`: go_avoid's row of look-alike balls, one of which rolls (1: the one ball
+    the shipped planners were trained on; `tasks.go_avoid.set_ball_release`)."""
+    if go_avoid_balls < 1:
+        raise SystemExit(f"--go-avoid-balls must be >= 1, got {go_avoid_balls}")
     try:
         make_latency(latency)  # validate before any simulation
     except ValueError as exc:
@@ -258,7 +269,7 @@ def evaluate(
             jobs,
             workers,
             _init,
-            (planner, latency, latency_scale, hold, walker, image_size),
+            (planner, latency, latency_scale, hold, walker, image_size, go_avoid_balls),
             desc=f"eval {planner}",
             progress=progress,
             postfix=lambda rs: f"success={sum(r['success'] for r in rs)}/{len(rs)}",
@@ -266,6 +277,8 @@ def evaluate(
     )
     summary = summarize(results, planner, latency)
     summary["latency_scale"] = latency_scale
+    if go_avoid_balls != 1:
+        summary["go_avoid_balls"] = go_avoid_balls
     # which planner gave these figures (file, hash, tokens, training step), where it can say
     summary["planner_info"] = built.describe() if hasattr(built, "describe") else {"name": built.name}
     summary["query_latency_s"] = float(np.mean([r["mean_latency_s"] for r in results])) if results else 0.0
@@ -309,6 +322,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--video", type=int, default=0, help="mp4s of the first K episodes per task/split")
     parser.add_argument("--instructions", type=Path, default=None)
     parser.add_argument("--out", type=Path, default=Path("results"))
+    parser.add_argument(
+        "--go-avoid-balls", type=int, default=1, help="go_avoid: balls beside the path, one rolls (default 1)"
+    )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
 
@@ -351,6 +367,7 @@ def run_one(planner: str, tasks: list[str], splits: list[str], args: argparse.Na
         args.instructions,
         args.out,
         progress=not args.json,
+        go_avoid_balls=args.go_avoid_balls,
     )
 
 

@@ -8,8 +8,8 @@ The ball waits at rest beside the path, on the robot's left, in view of its came
 rolls across the path once the robot, at the speed it is moving, would reach the meeting
 point (its base `BALL_MEET_SHORT` short of the ball's lane, its front already in the
 ball's path) within `release_time`; that time is drawn per episode (`BALL_RELEASE_TIME`)
-and nothing in the scene shows it, so no planner can foresee the release: it has to see
-the ball move and stop in time. The ball rolls at the speed that brings it to the path
+and nothing in the scene shows it, meant so that no planner can foresee the release: it
+has to see the ball move and stop in time. The ball rolls at the speed that brings it to the path
 line in `release_time`, so it meets a robot that keeps its speed, fast or slow: creeping
 towards the ball buys no time to react (a slow robot is released on nearer). A robot that
 stands still never releases the ball and times out. 0.7-0.95 s is short enough that the
@@ -18,6 +18,12 @@ ball and behind quart-online-10's (0.2 s, ten commands per answer) stops in time
 lets half the late answers through (`scripts/lagged_expert.py`, BENCHMARKS.md). The learned
 planners lose about half the balls alike (quart-online-10 also without latency): in one
 64x64 frame the roll shows only as the ball's displacement from where it rested.
+But the release point is foreseeable after all: a robot at cruise speed is always released
+0.8-1.0 m before the ball's lane, and both learned planners stop there on frames taken
+before the roll (scripts/ball_approach.py, BENCHMARKS.md "Anticipated balls"), so the ball
+tests anticipation more than reaction. `set_ball_release(count=K)` (off: one ball) puts K
+look-alike balls beside the path of which a drawn one rolls, so that where it rolls is not
+in the frame; the shipped planners were trained on one ball.
 Why this form (since 2026-12-16, seventeenth session; BENCHMARKS.md, "A ball released on
 time to reach"): the sixteenth session's ball was released at a distance drawn from
 1.0-1.4 m, which left a robot at cruise speed 0.7-1.3 s to stop: enough for quart's 0.5 s
@@ -47,6 +53,9 @@ BALL_RADIUS = 0.15
 BALL_OFFSET = (0.5, 0.6)  # m left of the path at rest: clear of the robot's lane, in view until release
 BALL_RELEASE_TIME = (0.7, 0.95)  # s the robot, at its speed, is from the meeting point when the ball starts rolling
 BALL_MEET_SHORT = 0.3  # m: the robot's base this far short of the ball's lane has its front in the ball's path
+BALL_COUNT = 1  # balls beside the path, one of them (drawn per episode) rolls: `set_ball_release(count=...)`
+BALL_SPACING = 0.7  # m between neighbouring balls' lanes when there are several
+BALL_ROW_START = (1.8, 2.4)  # m: the first ball's lane x when there are several (the one ball's: cross_x)
 SPEED_WINDOW = 15  # control steps (0.3 s) over which the robot's forward speed is averaged for the release
 BAR_HALF = (0.1, 0.5, 0.15)
 BAR_AMPLITUDE = 2.0  # m: the bar's centre sweeps this far to either side of the path
@@ -68,10 +77,21 @@ def set_bar(amplitude: float | None = None, period: tuple[float, float] | None =
         BAR_PERIOD = (lo, hi)
 
 
-def set_ball_release(time_range: tuple[float, float] | None = None) -> None:
-    """Change the ball's release time range (`BALL_RELEASE_TIME`, s) of every go_avoid built from
-    now on in this process, as `set_bar` does for the bar; None keeps it as it is."""
-    global BALL_RELEASE_TIME
+def set_ball_release(time_range: tuple[float, float] | None = None, count: int | None = None) -> None:
+    """Change the ball's release time range (`BALL_RELEASE_TIME`, s) or the number of balls
+    (`BALL_COUNT`) of every go_avoid built from now on in this process, as `set_bar` does for
+    the bar; None keeps it as it is.
+
+    Why several balls (a design under test, BENCHMARKS.md "Anticipated balls"): with one ball
+    a robot at cruise speed is always released 0.8-1.0 m before its lane, so a planner can
+    stop there on a frame taken before the roll, and both learned planners mostly do. With a
+    row of look-alike balls of which a drawn one rolls, where the roll comes is not in the
+    frame; only seeing it roll tells."""
+    global BALL_RELEASE_TIME, BALL_COUNT
+    if count is not None:
+        if int(count) != count or count < 1:
+            raise ValueError(f"the ball count must be an integer >= 1, got {count}")
+        BALL_COUNT = int(count)
     if time_range is not None:
         lo, hi = (float(v) for v in time_range)
         if not 0 < lo <= hi:
@@ -102,6 +122,18 @@ class GoAvoid(Task):
         elif kind == "rolling_ball":
             offset = float(rng.uniform(*BALL_OFFSET))
             release_time = float(rng.uniform(*BALL_RELEASE_TIME))
+            if BALL_COUNT > 1:  # drawn after the one ball's draws: with one ball every episode is as before
+                live = int(rng.integers(BALL_COUNT))
+                row0 = float(rng.uniform(*BALL_ROW_START))
+                lanes = [row0 + j * BALL_SPACING for j in range(BALL_COUNT)]
+                offsets = [float(rng.uniform(*BALL_OFFSET)) for _ in lanes]
+                offsets[live] = offset
+                cross_x, line_y = lanes[live], ty * lanes[live] / tx
+                lay["cross_x"] = cross_x
+                lay["resting_balls"] = [
+                    (x, ty * x / tx + o) for j, (x, o) in enumerate(zip(lanes, offsets, strict=True)) if j != live
+                ]
+                lay["live_ball"] = live
             lay["obstacle_pos"] = (cross_x, line_y + offset)
             lay["ball_vel"] = (0.0, -offset / release_time)
             lay["release_time"] = release_time
@@ -123,16 +155,13 @@ class GoAvoid(Task):
             body = spec.worldbody.add_body(name="obstacle", pos=[ox, oy, 0.25])
             body.add_geom(name="obstacle_block", type=GEOM.mjGEOM_BOX, size=[0.25, 0.25, 0.25], rgba=grey, **OBJ)
         elif kind == "rolling_ball":
+            ball = {"type": GEOM.mjGEOM_SPHERE, "size": [BALL_RADIUS, 0, 0], "rgba": [0.3, 0.3, 0.35, 1], **OBJ}
             body = spec.worldbody.add_body(name="obstacle", pos=[ox, oy, BALL_RADIUS])
             body.add_freejoint(name="obstacle_free")
-            body.add_geom(
-                name="obstacle_ball",
-                type=GEOM.mjGEOM_SPHERE,
-                size=[BALL_RADIUS, 0, 0],
-                rgba=[0.3, 0.3, 0.35, 1],
-                mass=2.0,
-                **OBJ,
-            )
+            body.add_geom(name="obstacle_ball", mass=2.0, **ball)
+            for j, (rx, ry) in enumerate(self.layout.get("resting_balls", [])):  # look alike, never roll
+                rest = spec.worldbody.add_body(name=f"obstacle_rest{j}", pos=[rx, ry, BALL_RADIUS])
+                rest.add_geom(name=f"obstacle_rest{j}_ball", **ball)
         else:
             body = spec.worldbody.add_body(name="obstacle", pos=[ox, oy, BAR_HALF[2]], mocap=True)
             body.add_geom(

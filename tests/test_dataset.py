@@ -201,3 +201,32 @@ def test_bar_waits_counts_the_expert_standing_before_the_bar(tmp_path):
     assert out["episodes"] == 1
     assert (100 - 26) * 0.02 - 1e-9 <= out["standing_s"] <= (100 - 25) * 0.02 + 1e-9  # the first 0.5 s does not count
     assert 0 <= out["standing_bar_aside_s"] <= out["standing_s"]
+
+
+@needs_walker
+def test_go_avoid_with_a_row_of_balls_is_collected_and_evaluated_as_asked(tmp_path, monkeypatch):
+    """--go-avoid-balls K reaches the episodes of `tasks.collect` and `tasks.evaluate` (their
+    workers build go_avoid with K balls) and is recorded; the default stays one ball."""
+    import tasks.go_avoid as go_avoid
+    from tasks.evaluate import evaluate
+
+    monkeypatch.setattr(go_avoid, "BALL_COUNT", go_avoid.BALL_COUNT)  # in-process workers set it: restored
+    seed = next(s for s in range(100, 200) if _is_ball(s))
+    out = tmp_path / "ds"
+    collect(out, ["go_avoid"], ["seen"], episodes=1, workers=1, progress=False, seed_base=seed, go_avoid_balls=3)
+    (entry,) = load_manifest(out)
+    assert entry["go_avoid_balls"] == 3 and go_avoid.BALL_COUNT == 3
+    summary = evaluate("expert", ["go_avoid"], ["seen"], 1, seed=seed, workers=1, progress=False, save=False)
+    assert "go_avoid_balls" not in summary and go_avoid.BALL_COUNT == 1  # the default: one ball
+    summary = evaluate(
+        "expert", ["go_avoid"], ["seen"], 1, seed=seed, workers=1, progress=False, save=False, go_avoid_balls=3
+    )
+    assert summary["go_avoid_balls"] == 3 and summary["episodes_by_variant"]["go_avoid"]["seen"] == {"rolling_ball": 1}
+    with pytest.raises(SystemExit, match="go-avoid-balls"):
+        evaluate("expert", ["go_avoid"], ["seen"], 1, workers=1, progress=False, save=False, go_avoid_balls=0)
+
+
+def _is_ball(seed: int) -> bool:
+    task = make_task("go_avoid", "seen", seed, render=False)
+    task.generate(seed)
+    return task.layout["kind"] == "rolling_ball"

@@ -192,7 +192,7 @@ def test_rolling_ball_hits_a_robot_that_walks_on(walker, monkeypatch):
     assert expert.success and blind.failure == "collision"
 
 
-def test_rolling_ball_release_cannot_be_foreseen():
+def test_rolling_ball_release_time_is_drawn_on_its_own():
     # the release time is drawn per episode, on its own (not from the ball's rest spot or speed)
     lays = []
     for seed in range(100000, 100040):
@@ -361,18 +361,59 @@ def test_ball_approach_tells_an_anticipated_stop_from_a_reaction():
     approach = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(approach)
     starts = [0.02 * i for i in range(100)]
-    x = np.linspace(0.0, 2.0, 100)  # the lane at 2.5 m: within 2.2 m of it from x > 0.3
+    x = np.linspace(0.0, 2.0, 100)  # the lane at 2.1 m: within 2.2 m of it from the start
 
     def episode(stop_from: int, queries: list[float], arrivals: list[float]):
         vx = np.where(np.arange(100) >= stop_from, 0.0, 0.7)
+        vx[:10] = 0.0  # standing until the first answer: not a stop for the ball
         record = {"position": np.stack([x, 0 * x, 0 * x], 1), "commands": np.stack([vx] + [0 * vx] * 11, 1)}
         return SimpleNamespace(record=record, query_times=queries, arrival_times=arrivals)
 
     # answers every 0.5 s, each computed on the frame 0.5 s before it arrives; the ball rolls at 0.9 s
     queries, arrivals = [0.0, 0.5, 1.0, 1.5], [0.5, 1.0, 1.5, 2.0]
-    kind, detail = approach.first_stop(episode(50, queries, arrivals), 2.5, starts, 0.9)
+    kind, detail = approach.first_stop(episode(50, queries, arrivals), 2.1, starts, 0.9)
     assert kind == "stopped on a frame before the release" and "-0.40 s" in detail  # arrived 1.0 s, frame 0.5 s
-    kind, detail = approach.first_stop(episode(75, queries, arrivals), 2.5, starts, 0.9)
+    kind, detail = approach.first_stop(episode(75, queries, arrivals), 2.1, starts, 0.9)
     assert kind == "stopped on a frame after it" and "+0.10 s" in detail  # arrived 1.5 s, frame 1.0 s
-    assert approach.first_stop(episode(100, queries, arrivals), 2.5, starts, 0.9)[0] == "never stopped"
-    assert approach.first_stop(episode(50, queries, arrivals), 2.5, starts, None)[0] == "stopped, never released"
+    assert approach.first_stop(episode(100, queries, arrivals), 2.1, starts, 0.9)[0] == "never stopped"
+    assert approach.first_stop(episode(50, queries, arrivals), 2.1, starts, None)[0] == "stopped, never released"
+
+
+def test_a_row_of_balls_rolls_one_drawn_per_episode(walker, monkeypatch):
+    """set_ball_release(count=3): three look-alike balls beside the path, one drawn per episode
+    rolls (where the roll comes is not in the frame); the one-ball episodes stay as they were."""
+    import tasks.go_avoid as go_avoid
+
+    def ball_layouts(n: int) -> list[dict]:
+        out = []
+        for seed in range(100000, 100000 + n):
+            task = make_task("go_avoid", "seen", seed, render=False)
+            task.generate(seed)
+            if task.layout["kind"] == "rolling_ball":
+                out.append(dict(task.layout))
+        return out
+
+    one = ball_layouts(90)
+    monkeypatch.setattr(go_avoid, "BALL_COUNT", go_avoid.BALL_COUNT)  # restored after the test
+    with pytest.raises(ValueError, match="ball count"):
+        go_avoid.set_ball_release(count=0)
+    go_avoid.set_ball_release(count=3)
+    row = ball_layouts(90)
+    assert len(row) == len(one) >= 5
+    for a, b in zip(one, row, strict=True):  # the same draws first: the same target, release time, offset
+        assert a["target"] == b["target"] and a["release_time"] == b["release_time"] and "resting_balls" not in a
+        assert len(b["resting_balls"]) == 2
+        lanes = sorted([b["cross_x"], *(x for x, _ in b["resting_balls"])])
+        assert np.diff(lanes) == pytest.approx([go_avoid.BALL_SPACING] * 2)
+        assert lanes[b["live_ball"]] == pytest.approx(b["cross_x"])
+    assert {b["live_ball"] for b in row} == {0, 1, 2}
+    # in the scene: the resting balls touch nothing and stay put, the drawn one rolls as the one ball does
+    task = make_task("go_avoid", "seen", 100001, walker=walker, render=False)
+    task.reset()
+    rest = [task.world.model.body(f"obstacle_rest{j}").id for j in range(2)]
+    before = task.world.data.xpos[rest].copy()
+    teleport(task, task.layout["cross_x"] - BALL_MEET_SHORT + 0.05, task.robot_xy_yaw()[0][1])
+    for _ in range(3):
+        task.step(cmds.make_command("trot"))
+    assert task.obstacle_state()[1][1] < -0.2 and task.ball_release_x is not None
+    assert np.allclose(task.world.data.xpos[rest], before)
