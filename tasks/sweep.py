@@ -27,6 +27,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=Path("results"))
+    parser.add_argument(
+        "--go-avoid-balls", type=int, default=1, help="go_avoid: balls beside the path, one rolls (default 1)"
+    )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     tasks = parse_list(args.tasks, list(TASKS), "task(s)")
@@ -46,6 +49,7 @@ def main(argv: list[str] | None = None) -> None:
                 out=args.out,
                 progress=not args.json,
                 save=False,
+                go_avoid_balls=args.go_avoid_balls,
             )
             avg = sum(s["average"].values()) / len(s["average"])
             rows.append(
