@@ -14,6 +14,11 @@ forward command under `STOP_VX` within 2.2 m of the lane, after it has walked): 
 computed on a frame taken some time before or after the ball started rolling. A stop on a
 frame from before the release is anticipation (the planner stops where the ball usually
 rolls), not a reaction to the roll; the last lines count the outcomes of each kind.
+
+`--ball-count K` puts the row of K look-alike balls of `tasks.go_avoid.set_ball_release`
+beside the path (one drawn per episode rolls; "the lane" is then the rolling ball's), and
+each line also says which ball rolled and before which balls the robot stopped: a planner
+that anticipates the row stops before every ball, one that reacts only before the rolling one.
 """
 
 from __future__ import annotations
@@ -53,6 +58,26 @@ def first_stop(res, cross: float, step_starts: list[float], release_t: float | N
     return kind, f"{detail}, on the frame of {frame_t - release_t:+.2f} s from the release"
 
 
+def stops_before_balls(res, lanes: list[float]) -> list[int]:
+    """Indices of the balls (lanes along x, in order) the robot stopped before: each stop (a
+    forward command dropping under `STOP_VX` after walking) counts for the first lane ahead of
+    it, if that lane is within 2.2 m."""
+    x = np.array(res.record["position"])[:, 0]
+    walking = np.array(res.record["commands"])[:, 0] >= STOP_VX
+    stops = np.flatnonzero(walking[:-1] & ~walking[1:]) + 1
+    out: list[int] = []
+    for step in stops:
+        ahead = [j for j, lane in enumerate(lanes) if x[step] < lane <= x[step] + 2.2]
+        if ahead and ahead[0] not in out:
+            out.append(ahead[0])
+    return out
+
+
+def ball_lanes(layout: dict) -> list[float]:
+    """The lanes (x) of every ball beside the path, in order: the resting ones and the rolling one."""
+    return sorted([float(b[0]) for b in layout.get("resting_balls", [])] + [float(layout["cross_x"])])
+
+
 def ball_seeds(count: int, seed0: int = 100000) -> list[int]:
     out, seed = [], seed0
     while len(out) < count:
@@ -69,8 +94,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--planners", default="expert,quart,quart-online-10")
     parser.add_argument("--balls", type=int, default=6)
     parser.add_argument("--latency", default="fuyu-8b")
+    parser.add_argument("--ball-count", type=int, default=1, help="balls beside the path, one rolls")
     args = parser.parse_args(argv)
     from locomotion import load_walker
+    from tasks.go_avoid import set_ball_release
+
+    set_ball_release(count=args.ball_count)
 
     torch.set_num_threads(1)
     walker = load_walker(None)
@@ -98,11 +127,16 @@ def main(argv: list[str] | None = None) -> None:
             speed = np.diff(x, prepend=x[0]) / 0.02
             outcome = "ok" if res.success else res.failure
             stop = first_stop(res, cross, starts, released[0] if released else None)
+            row = ""
+            if args.ball_count > 1:
+                lanes = ball_lanes(task.layout)
+                stopped_at = stops_before_balls(res, lanes)
+                row = f"; ball {task.layout['live_ball']} of {len(lanes)} rolled, stopped before balls {stopped_at}"
             print(
                 f"{name} seed {seed}: {outcome}, {release} (release time {task.layout['release_time']:.2f} s), "
                 f"before it commanded vx "
                 f"{vx_cmd[before].mean():.2f} m/s, moved {speed[before].mean():.2f} m/s, got to "
-                f"{x.max() - cross:+.2f} m past the lane; {', '.join(v for v in stop if v)}"
+                f"{x.max() - cross:+.2f} m past the lane; {', '.join(v for v in stop if v)}{row}"
             )
             counts[(stop[0], outcome)] += 1
             task.close()

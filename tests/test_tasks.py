@@ -377,6 +377,11 @@ def test_ball_approach_tells_an_anticipated_stop_from_a_reaction():
     assert kind == "stopped on a frame after it" and "+0.10 s" in detail  # arrived 1.5 s, frame 1.0 s
     assert approach.first_stop(episode(100, queries, arrivals), 2.1, starts, 0.9)[0] == "never stopped"
     assert approach.first_stop(episode(50, queries, arrivals), 2.1, starts, None)[0] == "stopped, never released"
+    # a row of balls at 2.1, 2.8 and 3.5 m: one stop (at 1.0 m) counts for the first ball ahead within 2.2 m
+    assert approach.stops_before_balls(episode(50, queries, arrivals), [2.1, 2.8, 3.5]) == [0]
+    assert approach.stops_before_balls(episode(50, queries, arrivals), [3.5, 4.0]) == []  # 2.5 m ahead: too far
+    assert approach.stops_before_balls(episode(100, queries, arrivals), [2.1]) == []  # the stand is not a stop
+    assert approach.ball_lanes({"cross_x": 2.8, "resting_balls": [(3.5, 0.1), (2.1, 0.0)]}) == [2.1, 2.8, 3.5]
 
 
 def test_a_row_of_balls_rolls_one_drawn_per_episode(walker, monkeypatch):
