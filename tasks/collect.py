@@ -37,7 +37,7 @@ import numpy as np
 from locomotion import commands as cmds
 from tasks import SPLITS, TASKS, make_task
 from tasks.dataset import FORMAT_VERSION, append_manifest, episode_path, load_manifest, write_episode
-from tasks.go_avoid import set_ball_release
+from tasks.go_avoid import DEFAULT_BALL_COUNT, add_ball_count_argument, set_ball_release
 from tasks.loop import ExpertPlanner, run_episode
 from tasks.parallel import run_jobs
 from tasks.video import VideoRecorder
@@ -54,7 +54,11 @@ def parse_list(value: str, allowed: tuple[str, ...] | list[str], what: str) -> l
 
 
 def _init_worker(
-    walker: str | None, image_size: int, noise: float = 0.0, hesitate: float = 0.0, go_avoid_balls: int = 1
+    walker: str | None,
+    image_size: int,
+    noise: float = 0.0,
+    hesitate: float = 0.0,
+    go_avoid_balls: int = DEFAULT_BALL_COUNT,
 ) -> None:
     import torch
 
@@ -138,7 +142,7 @@ def collect(
     progress: bool = True,
     noise: float = 0.0,
     hesitate: float = 0.0,
-    go_avoid_balls: int = 1,
+    go_avoid_balls: int = DEFAULT_BALL_COUNT,
 ) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     done = {(e["task"], e["split"], e["seed"]) for e in load_manifest(out)}
@@ -193,15 +197,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--hesitate", type=float, default=0.0, help="max seconds the robot keeps standing after the expert walks on"
     )
-    parser.add_argument(
-        "--go-avoid-balls", type=int, default=1, help="go_avoid: balls beside the path, one rolls (default 1)"
-    )
+    add_ball_count_argument(parser)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     if args.noise < 0 or args.hesitate < 0:
         raise SystemExit("--noise and --hesitate must be >= 0")
-    if args.go_avoid_balls < 1:
-        raise SystemExit("--go-avoid-balls must be >= 1")
     tasks = parse_list(args.tasks, list(TASKS), "task(s)")
     splits = parse_list(args.splits, SPLITS, "split(s)")
     stats = collect(

@@ -28,7 +28,7 @@ import numpy as np
 import yaml
 
 from tasks import SPLITS, TASKS, make_task
-from tasks.go_avoid import set_ball_release
+from tasks.go_avoid import DEFAULT_BALL_COUNT, add_ball_count_argument, set_ball_release
 from tasks.latency import make_latency
 from tasks.loop import ExpertPlanner, run_episode
 from tasks.parallel import run_jobs
@@ -92,7 +92,13 @@ def load_instructions(path: Path) -> list[dict[str, Any]]:
 
 
 def _init(
-    planner: str, latency: str, scale: float, hold: str, walker: str | None, image_size: int, go_avoid_balls: int = 1
+    planner: str,
+    latency: str,
+    scale: float,
+    hold: str,
+    walker: str | None,
+    image_size: int,
+    go_avoid_balls: int = DEFAULT_BALL_COUNT,
 ) -> None:
     import torch
 
@@ -238,7 +244,7 @@ def evaluate(
     out: Path = Path("results"),
     progress: bool = True,
     save: bool = True,
-    go_avoid_balls: int = 1,
+    go_avoid_balls: int = DEFAULT_BALL_COUNT,
 ) -> dict[str, Any]:
     """Run the suite and return the summary (also saved as JSON + Markdown under `out`).
     `go_avoid_balls`: go_avoid's row of look-alike balls, one of which rolls (1: the one ball
@@ -277,8 +283,7 @@ def evaluate(
     )
     summary = summarize(results, planner, latency)
     summary["latency_scale"] = latency_scale
-    if go_avoid_balls != 1:
-        summary["go_avoid_balls"] = go_avoid_balls
+    summary["go_avoid_balls"] = go_avoid_balls  # the default may change: every result says which go_avoid
     # which planner gave these figures (file, hash, tokens, training step), where it can say
     summary["planner_info"] = built.describe() if hasattr(built, "describe") else {"name": built.name}
     summary["query_latency_s"] = float(np.mean([r["mean_latency_s"] for r in results])) if results else 0.0
@@ -322,9 +327,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--video", type=int, default=0, help="mp4s of the first K episodes per task/split")
     parser.add_argument("--instructions", type=Path, default=None)
     parser.add_argument("--out", type=Path, default=Path("results"))
-    parser.add_argument(
-        "--go-avoid-balls", type=int, default=1, help="go_avoid: balls beside the path, one rolls (default 1)"
-    )
+    add_ball_count_argument(parser)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
 

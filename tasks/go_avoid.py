@@ -38,6 +38,7 @@ so "stop 1.4 m before the ball" was learnable from position alone, and before th
 
 from __future__ import annotations
 
+import argparse
 from collections import deque
 
 import numpy as np
@@ -53,7 +54,8 @@ BALL_RADIUS = 0.15
 BALL_OFFSET = (0.5, 0.6)  # m left of the path at rest: clear of the robot's lane, in view until release
 BALL_RELEASE_TIME = (0.7, 0.95)  # s the robot, at its speed, is from the meeting point when the ball starts rolling
 BALL_MEET_SHORT = 0.3  # m: the robot's base this far short of the ball's lane has its front in the ball's path
-BALL_COUNT = 1  # balls beside the path, one of them (drawn per episode) rolls: `set_ball_release(count=...)`
+DEFAULT_BALL_COUNT = 1  # balls beside the path, one of them (drawn per episode) rolls; the CLIs' default
+BALL_COUNT = DEFAULT_BALL_COUNT  # as built in this process: `set_ball_release(count=...)`
 BALL_SPACING = 0.7  # m between neighbouring balls' lanes when there are several
 BALL_ROW_START = (1.8, 2.4)  # m: the first ball's lane x when there are several (the one ball's: cross_x)
 SPEED_WINDOW = 15  # control steps (0.3 s) over which the robot's forward speed is averaged for the release
@@ -75,6 +77,27 @@ def set_bar(amplitude: float | None = None, period: tuple[float, float] | None =
         if not 0 < lo <= hi:
             raise ValueError(f"the bar's period range needs 0 < lo <= hi, got {tuple(period)}")
         BAR_PERIOD = (lo, hi)
+
+
+def ball_count_arg(text: str) -> int:
+    """argparse type of `--go-avoid-balls`: an integer >= 1, else a clear usage error."""
+    try:
+        count = int(text)
+    except ValueError:
+        count = 0
+    if count < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
+    return count
+
+
+def add_ball_count_argument(parser: argparse.ArgumentParser) -> None:
+    """The `--go-avoid-balls K` option that collection, evaluation and the sweep share."""
+    parser.add_argument(
+        "--go-avoid-balls",
+        type=ball_count_arg,
+        default=DEFAULT_BALL_COUNT,
+        help=f"go_avoid: balls beside the path, one rolls (default {DEFAULT_BALL_COUNT})",
+    )
 
 
 def set_ball_release(time_range: tuple[float, float] | None = None, count: int | None = None) -> None:

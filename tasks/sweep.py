@@ -15,6 +15,7 @@ from pathlib import Path
 from tasks import SPLITS, TASKS
 from tasks.collect import parse_list
 from tasks.evaluate import evaluate
+from tasks.go_avoid import add_ball_count_argument
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -27,9 +28,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=Path("results"))
-    parser.add_argument(
-        "--go-avoid-balls", type=int, default=1, help="go_avoid: balls beside the path, one rolls (default 1)"
-    )
+    add_ball_count_argument(parser)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     tasks = parse_list(args.tasks, list(TASKS), "task(s)")

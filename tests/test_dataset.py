@@ -217,13 +217,26 @@ def test_go_avoid_with_a_row_of_balls_is_collected_and_evaluated_as_asked(tmp_pa
     (entry,) = load_manifest(out)
     assert entry["go_avoid_balls"] == 3 and go_avoid.BALL_COUNT == 3
     summary = evaluate("expert", ["go_avoid"], ["seen"], 1, seed=seed, workers=1, progress=False, save=False)
-    assert "go_avoid_balls" not in summary and go_avoid.BALL_COUNT == 1  # the default: one ball
+    assert summary["go_avoid_balls"] == go_avoid.BALL_COUNT == go_avoid.DEFAULT_BALL_COUNT  # the default, recorded
     summary = evaluate(
         "expert", ["go_avoid"], ["seen"], 1, seed=seed, workers=1, progress=False, save=False, go_avoid_balls=3
     )
     assert summary["go_avoid_balls"] == 3 and summary["episodes_by_variant"]["go_avoid"]["seen"] == {"rolling_ball": 1}
     with pytest.raises(SystemExit, match="go-avoid-balls"):
         evaluate("expert", ["go_avoid"], ["seen"], 1, workers=1, progress=False, save=False, go_avoid_balls=0)
+
+
+@pytest.mark.parametrize("module", ["tasks.collect", "tasks.evaluate", "tasks.sweep"])
+def test_a_ball_count_below_one_is_a_usage_error_before_anything_runs(module, capsys):
+    """The three CLIs share one `--go-avoid-balls` option (tasks.go_avoid.add_ball_count_argument):
+    0 or a non-integer stops argparse with a message naming the option."""
+    import importlib
+
+    main = importlib.import_module(module).main
+    for bad in ("0", "two"):
+        with pytest.raises(SystemExit) as exc:
+            main(["--go-avoid-balls", bad])
+        assert exc.value.code == 2 and "--go-avoid-balls" in capsys.readouterr().err
 
 
 def _is_ball(seed: int) -> bool:
