@@ -48,6 +48,10 @@
 # bf16 (the shipped runs' CPU had AMX), fp32 elsewhere (a CPU without bf16 units ran the
 # quart-online-10 recipe at 1.3 steps/s in bf16 against 2.7 in fp32; BENCHMARKS.md, "The ACD
 # decoder's first stage as a table").
+# Since the thirtieth session (2026-12-18) the data's go_avoid has the row of three look-alike
+# balls of which a drawn one rolls (tasks.go_avoid.DEFAULT_BALL_COUNT = 3, what tasks.collect now
+# collects by default): the shipped planner was trained on it, within this file's 45-min budget
+# on a CPU without bf16 units (BENCHMARKS.md, "The row of balls by default").
 model:
   variant: quart-online-10
   hidden: 256

@@ -32,6 +32,7 @@ import torch
 from locomotion import constants as LC
 from tasks import make_task
 from tasks.evaluate import build_planner
+from tasks.go_avoid import DEFAULT_BALL_COUNT, ball_count_arg
 from tasks.latency import make_latency
 from tasks.loop import run_episode
 
@@ -94,7 +95,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--planners", default="expert,quart,quart-online-10")
     parser.add_argument("--balls", type=int, default=6)
     parser.add_argument("--latency", default="fuyu-8b")
-    parser.add_argument("--ball-count", type=int, default=1, help="balls beside the path, one rolls")
+    parser.add_argument(
+        "--ball-count", type=ball_count_arg, default=DEFAULT_BALL_COUNT, help="balls beside the path, one rolls"
+    )
     args = parser.parse_args(argv)
     from locomotion import load_walker
     from tasks.go_avoid import set_ball_release

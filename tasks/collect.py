@@ -21,7 +21,8 @@ a stop, the robot keeps standing for a drawn 0 to S seconds while the label alre
 "walk on" (`tasks.experts.Hesitation`).
 
 ``--go-avoid-balls K`` collects go_avoid with a row of K look-alike balls of which a drawn
-one rolls (`tasks.go_avoid.set_ball_release`; default 1, the shipped planners' data); the
+one rolls (`tasks.go_avoid.set_ball_release`; default 3, the shipped planners' data; 1: the one ball
+of the earlier sessions); the
 go_avoid episodes record it as ``go_avoid_balls``.
 """
 

@@ -11,8 +11,9 @@ seeds (`--seed`, default 100000). Results (JSON + Markdown table) go to `--out`;
 comma list of planners each is evaluated on the same episodes and a comparison table
 (the paper's Table II: success per split and the effective command rate, one row per
 planner) is printed and saved as `compare_<latency>.md`. `--go-avoid-balls K` evaluates
-go_avoid with a row of K look-alike balls of which a drawn one rolls (default 1: the ball
-the shipped planners were trained on; `tasks.go_avoid.set_ball_release`).
+go_avoid with a row of K look-alike balls of which a drawn one rolls (default 3: the row
+the shipped planners were trained on; 1: the one ball of the earlier sessions;
+`tasks.go_avoid.set_ball_release`).
 """
 
 from __future__ import annotations
@@ -247,8 +248,9 @@ def evaluate(
     go_avoid_balls: int = DEFAULT_BALL_COUNT,
 ) -> dict[str, Any]:
     """Run the suite and return the summary (also saved as JSON + Markdown under `out`).
-    `go_avoid_balls`: go_avoid's row of look-alike balls, one of which rolls (1: the one ball
-    the shipped planners were trained on; `tasks.go_avoid.set_ball_release`)."""
+    `go_avoid_balls`: go_avoid's row of look-alike balls, one of which rolls (the default, 3, is
+    what the shipped planners were trained on; 1: the one ball of the earlier sessions;
+    `tasks.go_avoid.set_ball_release`)."""
     if go_avoid_balls < 1:
         raise SystemExit(f"--go-avoid-balls must be >= 1, got {go_avoid_balls}")
     try:

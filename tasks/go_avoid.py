@@ -54,7 +54,11 @@ BALL_RADIUS = 0.15
 BALL_OFFSET = (0.5, 0.6)  # m left of the path at rest: clear of the robot's lane, in view until release
 BALL_RELEASE_TIME = (0.7, 0.95)  # s the robot, at its speed, is from the meeting point when the ball starts rolling
 BALL_MEET_SHORT = 0.3  # m: the robot's base this far short of the ball's lane has its front in the ball's path
-DEFAULT_BALL_COUNT = 1  # balls beside the path, one of them (drawn per episode) rolls; the CLIs' default
+# balls beside the path, one of them (drawn per episode) rolls; the CLIs' default. Three since the
+# thirtieth session (2026-12-18): with one ball both learned planners stopped where it usually rolls
+# before it rolled; with a row only seeing the roll tells (BENCHMARKS.md, "Anticipated balls",
+# "The row of balls by default"). `--go-avoid-balls 1` gives the one ball of the earlier sessions.
+DEFAULT_BALL_COUNT = 3
 BALL_COUNT = DEFAULT_BALL_COUNT  # as built in this process: `set_ball_release(count=...)`
 BALL_SPACING = 0.7  # m between neighbouring balls' lanes when there are several
 BALL_ROW_START = (1.8, 2.4)  # m: the first ball's lane x when there are several (the one ball's: cross_x)
@@ -105,7 +109,7 @@ def set_ball_release(time_range: tuple[float, float] | None = None, count: int |
     (`BALL_COUNT`) of every go_avoid built from now on in this process, as `set_bar` does for
     the bar; None keeps it as it is.
 
-    Why several balls (a design under test, BENCHMARKS.md "Anticipated balls"): with one ball
+    Why several balls (the default since the thirtieth session, BENCHMARKS.md "Anticipated balls"): with one ball
     a robot at cruise speed is always released 0.8-1.0 m before its lane, so a planner can
     stop there on a frame taken before the roll, and both learned planners mostly do. With a
     row of look-alike balls of which a drawn one rolls, where the roll comes is not in the

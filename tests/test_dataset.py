@@ -206,22 +206,25 @@ def test_bar_waits_counts_the_expert_standing_before_the_bar(tmp_path):
 @needs_walker
 def test_go_avoid_with_a_row_of_balls_is_collected_and_evaluated_as_asked(tmp_path, monkeypatch):
     """--go-avoid-balls K reaches the episodes of `tasks.collect` and `tasks.evaluate` (their
-    workers build go_avoid with K balls) and is recorded; the default stays one ball."""
+    workers build go_avoid with K balls) and is recorded, as is the default (DEFAULT_BALL_COUNT) when
+    none is asked for."""
     import tasks.go_avoid as go_avoid
     from tasks.evaluate import evaluate
 
     monkeypatch.setattr(go_avoid, "BALL_COUNT", go_avoid.BALL_COUNT)  # in-process workers set it: restored
     seed = next(s for s in range(100, 200) if _is_ball(s))
     out = tmp_path / "ds"
-    collect(out, ["go_avoid"], ["seen"], episodes=1, workers=1, progress=False, seed_base=seed, go_avoid_balls=3)
+    other = 1 if go_avoid.DEFAULT_BALL_COUNT != 1 else 3  # a count that is not the default
+    collect(out, ["go_avoid"], ["seen"], episodes=1, workers=1, progress=False, seed_base=seed, go_avoid_balls=other)
     (entry,) = load_manifest(out)
-    assert entry["go_avoid_balls"] == 3 and go_avoid.BALL_COUNT == 3
+    assert entry["go_avoid_balls"] == other and go_avoid.BALL_COUNT == other
     summary = evaluate("expert", ["go_avoid"], ["seen"], 1, seed=seed, workers=1, progress=False, save=False)
     assert summary["go_avoid_balls"] == go_avoid.BALL_COUNT == go_avoid.DEFAULT_BALL_COUNT  # the default, recorded
     summary = evaluate(
-        "expert", ["go_avoid"], ["seen"], 1, seed=seed, workers=1, progress=False, save=False, go_avoid_balls=3
+        "expert", ["go_avoid"], ["seen"], 1, seed=seed, workers=1, progress=False, save=False, go_avoid_balls=other
     )
-    assert summary["go_avoid_balls"] == 3 and summary["episodes_by_variant"]["go_avoid"]["seen"] == {"rolling_ball": 1}
+    assert summary["go_avoid_balls"] == other
+    assert summary["episodes_by_variant"]["go_avoid"]["seen"] == {"rolling_ball": 1}
     with pytest.raises(SystemExit, match="go-avoid-balls"):
         evaluate("expert", ["go_avoid"], ["seen"], 1, workers=1, progress=False, save=False, go_avoid_balls=0)
 

@@ -398,10 +398,11 @@ def test_a_row_of_balls_rolls_one_drawn_per_episode(walker, monkeypatch):
                 out.append(dict(task.layout))
         return out
 
-    one = ball_layouts(90)
     monkeypatch.setattr(go_avoid, "BALL_COUNT", go_avoid.BALL_COUNT)  # restored after the test
     with pytest.raises(ValueError, match="ball count"):
         go_avoid.set_ball_release(count=0)
+    go_avoid.set_ball_release(count=1)
+    one = ball_layouts(90)
     go_avoid.set_ball_release(count=3)
     row = ball_layouts(90)
     assert len(row) == len(one) >= 5
