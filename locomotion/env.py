@@ -445,9 +445,16 @@ class WalkerVecEnv(VecEnv):
         return fallen(self.kin)
 
 
+def tipped(kin: K.Kinematics) -> np.ndarray:
+    """The robot is tipped over or collapsed, whatever its trunk touches."""
+    return (np.abs(kin.roll) > 0.8) | (np.abs(kin.pitch) > 1.0) | (kin.base_pos[:, 2] < 0.12)
+
+
 def fallen(kin: K.Kinematics) -> np.ndarray:
-    """The robot has fallen: trunk on the ground, tipped over, or collapsed."""
-    return (kin.trunk_touch > 1.0) | (np.abs(kin.roll) > 0.8) | (np.abs(kin.pitch) > 1.0) | (kin.base_pos[:, 2] < 0.12)
+    """The robot has fallen: trunk on the ground, tipped over, or collapsed. On the walker's
+    flat training ground any trunk contact is the ground; in a task scene it may be an
+    object the robot walked into upright (`RobotState.tipped` tells the two apart)."""
+    return (kin.trunk_touch > 1.0) | tipped(kin)
 
 
 def sample_commands(rng: np.random.Generator, n: int, cfg: WalkerEnvCfg) -> np.ndarray:

@@ -38,6 +38,7 @@ class RobotState:
     joint_pos: np.ndarray  # (12,)
     fallen: bool
     body_contact: bool  # trunk or legs (not feet) touching something
+    tipped: bool = False  # tipped over or collapsed (a fall whatever the trunk touches)
 
 
 class WalkerWorld:
@@ -123,7 +124,7 @@ class WalkerWorld:
 
     def state(self) -> RobotState:
         k = self._kin
-        from locomotion.env import fallen  # local import: env pulls in rsl-rl
+        from locomotion.env import fallen, tipped  # local import: env pulls in rsl-rl
 
         return RobotState(
             time=self.time,
@@ -139,6 +140,7 @@ class WalkerWorld:
             joint_pos=k.joint_pos[0].copy(),
             fallen=bool(fallen(k)[0]) or not self.physics_ok,
             body_contact=bool(k.trunk_touch[0] > 1.0 or (k.leg_touch[0] > 1.0).any()),
+            tipped=bool(tipped(k)[0]) or not self.physics_ok,
         )
 
     def render(self, camera: str = C.HEAD_CAMERA, width: int = 64, height: int = 64) -> np.ndarray:

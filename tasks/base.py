@@ -18,7 +18,7 @@ import numpy as np
 from locomotion import WalkerPolicy, WalkerWorld, load_walker
 from locomotion import commands as cmds
 from locomotion import constants as LC
-from tasks.scene import robot_geom_ids
+from tasks.scene import object_geom_ids, robot_geom_ids, touching
 from tasks.vocab import check_split, sample_instruction
 
 PROPRIO_DIM = 3 + 1 + 3 + 4 + cmds.COMMAND_DIM
@@ -134,6 +134,7 @@ class Task:
             self.world.close()
         self.world = WalkerWorld(add_objects=self._add_objects, walker=self.policy)
         self.robot_geoms = robot_geom_ids(self.world.model)
+        self.object_geoms = object_geom_ids(self.world.model)
         self._after_build()
         self.world.reset(x=0.0, y=0.0, yaw=float(self.layout.get("start_yaw", 0.0)), gait_phase=float(rng.uniform()))
         self.steps = 0
@@ -155,7 +156,10 @@ class Task:
             # the task's own verdict first: hitting an obstacle with the trunk is a collision, not a fall
             success, failure = self._evaluate()
             if failure is None and state.fallen:
-                success, failure = False, "fell"
+                # the fall test counts any trunk contact: upright against an object of the scene
+                # (e.g. a distractor walked into in go_to) the robot collided, it did not fall
+                hit = not state.tipped and touching(self.world.data, self.robot_geoms, self.object_geoms)
+                success, failure = False, "collision" if hit else "fell"
             if not success and failure is None and self.world.time >= self.time_limit_s - 1e-9:
                 failure = "timeout"
         self.last = StepInfo(success=success, failure=None if success else failure, time=self.world.time)

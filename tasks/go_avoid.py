@@ -21,9 +21,10 @@ planners lose about half the balls alike (quart-online-10 also without latency):
 But the release point is foreseeable after all: a robot at cruise speed is always released
 0.8-1.0 m before the ball's lane, and both learned planners stop there on frames taken
 before the roll (scripts/ball_approach.py, BENCHMARKS.md "Anticipated balls"), so the ball
-tests anticipation more than reaction. `set_ball_release(count=K)` (off: one ball) puts K
-look-alike balls beside the path of which a drawn one rolls, so that where it rolls is not
-in the frame; the shipped planners were trained on one ball.
+tests anticipation more than reaction. So since the thirtieth session the scene has K =
+`DEFAULT_BALL_COUNT` (3) look-alike balls beside the path of which a drawn one rolls, so that
+where it rolls is not in the frame (`set_ball_release(count=1)`, `--go-avoid-balls 1`: the one
+ball of the earlier sessions); the shipped planners were trained on the row.
 Why this form (since 2026-12-16, seventeenth session; BENCHMARKS.md, "A ball released on
 time to reach"): the sixteenth session's ball was released at a distance drawn from
 1.0-1.4 m, which left a robot at cruise speed 0.7-1.3 s to stop: enough for quart's 0.5 s

@@ -61,6 +61,12 @@ def robot_geom_ids(model: mujoco.MjModel) -> np.ndarray:
     return np.nonzero(model.geom_contype == ROBOT_CONTYPE)[0]
 
 
+def object_geom_ids(model: mujoco.MjModel) -> np.ndarray:
+    """Ids of the scene's objects: every world geom but the floor."""
+    world = (model.geom_contype == WORLD_CONTYPE) & (model.geom_conaffinity == WORLD_CONAFFINITY)
+    return np.array([i for i in np.nonzero(world)[0] if model.geom(i).name != "floor"], dtype=np.int64)
+
+
 def touching(data: mujoco.MjData, group_a: np.ndarray, group_b: np.ndarray) -> bool:
     """Any active contact between a geom in `group_a` and one in `group_b`."""
     if data.ncon == 0 or group_a.size == 0 or group_b.size == 0:

@@ -138,6 +138,26 @@ def test_falling_fails(walker):
     assert info.failure == "fell"
 
 
+def test_walking_upright_into_a_distractor_is_a_collision_not_a_fall(walker):
+    """The walker's fall test counts any trunk contact; an upright robot pressed against an
+    object of the scene collided with it (go_to's wrong-target walks ended as "fell")."""
+    task = make_task("go_to", seed=1, walker=walker, render=False)
+    task.reset()
+    lay = task.layout
+    distractor = next(o for i, o in enumerate(lay["objects"]) if i != lay["target"])
+    d = task.world.data
+    d.qpos[0:2] = [distractor["pos"][0] - 0.45, distractor["pos"][1]]  # facing it (yaw 0), 0.45 m short
+    d.qpos[3:7] = [1.0, 0.0, 0.0, 0.0]
+    mujoco.mj_forward(task.world.model, d)
+    for _ in range(100):
+        _, info = task.step(cmds.make_command("trot", vx=0.5))
+        if info.done:
+            break
+    state = task.world.state()
+    assert info.failure == "collision"
+    assert state.fallen and not state.tipped
+
+
 def test_rolling_ball_waits_in_view_until_the_robot_comes_near(walker):
     task = make_task("go_avoid", "seen", seed=100001, walker=walker, render=False)
     task.reset()
