@@ -443,3 +443,37 @@ def test_a_row_of_balls_rolls_one_drawn_per_episode(walker, monkeypatch):
         task.step(cmds.make_command("trot"))
     assert task.obstacle_state()[1][1] < -0.2 and task.ball_release_x is not None
     assert np.allclose(task.world.data.xpos[rest], before)
+
+
+def _script(name: str):
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location(name, Path(__file__).parents[1] / f"scripts/{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_obstacle_view_finds_the_block_leaving_the_view_and_the_experts_stand_off(walker):
+    """scripts/obstacle_view.py: a point ahead of the head camera is in view, one behind is not;
+    the expert passes a static block's last stretch with the block out of view and stands
+    before the sliding bar at its stand-off, not at the lane."""
+    view = _script("obstacle_view")
+    from tasks.evaluate import build_planner
+
+    task = make_task("go_avoid", "seen", seed=100000, walker=walker, render=False)
+    task.reset()
+    m, d = task.world.model, task.world.data
+    cam = d.cam_xpos[m.camera("head_camera").id]
+    assert view.in_view(m, d, np.array([[cam[0] + 1.0, cam[1], 0.1]]))
+    assert not view.in_view(m, d, np.array([[cam[0] - 1.0, cam[1], 0.1]]))
+    task.close()
+    expert = build_planner("expert")
+    static = view.episode(expert, "seen", 100000, "none", walker)
+    bar = view.episode(expert, "seen", 100003, "none", walker)
+    assert static["kind"] == "static" and static["success"]
+    assert 0.5 < static["last_seen_before_m"] < 1.5 and static["blind_s"] > 0.3
+    assert bar["kind"] == "sliding_bar" and bar["success"]
+    assert bar["stands_before_lane_m"] and not bar["stood_near_lane"]
+    assert view.stands(np.zeros(40), np.r_[np.zeros(5), np.full(10, 0.5), np.zeros(25)], 1.0) == [1.0]
