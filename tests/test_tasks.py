@@ -445,21 +445,11 @@ def test_a_row_of_balls_rolls_one_drawn_per_episode(walker, monkeypatch):
     assert np.allclose(task.world.data.xpos[rest], before)
 
 
-def _script(name: str):
-    import importlib.util
-    from pathlib import Path
-
-    spec = importlib.util.spec_from_file_location(name, Path(__file__).parents[1] / f"scripts/{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_obstacle_view_finds_the_block_leaving_the_view_and_the_experts_stand_off(walker):
+def test_obstacle_view_finds_the_block_leaving_the_view_and_the_experts_stand_off(walker, load_script):
     """scripts/obstacle_view.py: a point ahead of the head camera is in view, one behind is not;
     the expert passes a static block's last stretch with the block out of view and stands
     before the sliding bar at its stand-off, not at the lane."""
-    view = _script("obstacle_view")
+    view = load_script("obstacle_view")
     from tasks.evaluate import build_planner
 
     task = make_task("go_avoid", "seen", seed=100000, walker=walker, render=False)

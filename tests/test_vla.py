@@ -618,12 +618,8 @@ def test_turn_pretraining_fits_start_frames_and_touches_only_the_image_path(tmp_
 
 
 @pytest.mark.skipif(not SHIPPED_WALKER.is_file(), reason="no shipped walker")
-def test_first_frame_probe_script_runs(capsys):
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("probe", Path(__file__).parents[1] / "scripts/first_frame_probe.py")
-    probe = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(probe)
+def test_first_frame_probe_script_runs(capsys, load_script):
+    probe = load_script("first_frame_probe")
     out = probe.main(["--scenes", "4", "--steps", "3", "--workers", "1", "--film", "--json"])
     assert 0.0 <= out["val_turn_accuracy"] <= 1.0 and out["train_frames"] > 0
     assert set(out["val_turn_accuracy_per_task"]) <= set(probe.GROUNDED_TASKS)
@@ -1068,16 +1064,12 @@ def test_bench_times_the_shipped_planners_and_the_speedup_per_block(capsys):
     assert machine["processor"] and isinstance(machine["cpu_fast_bf16"], bool)
 
 
-def test_beam_selection_script_scores_greedy_as_the_bench_does(tmp_path):
+def test_beam_selection_script_scores_greedy_as_the_bench_does(tmp_path, load_script):
     """scripts/beam_selection.py: its greedy figure is vla.bench's unshifted validation MAE on
     the same frames, no chooser among the beams beats the oracle, and one beam is greedy."""
-    import importlib.util
-
     from vla.bench import validation_scores
 
-    spec = importlib.util.spec_from_file_location("beams", Path(__file__).parents[1] / "scripts/beam_selection.py")
-    beams = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(beams)
+    beams = load_script("beam_selection")
     for seed in range(8):
         fake_episode(tmp_path, "go_to", seed, steps=40)
     torch.manual_seed(0)
