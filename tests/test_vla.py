@@ -967,13 +967,16 @@ def build_model(cfg):
     return VLAModel(cfg, vocab.vocab_size, vocab.tokens_per_query, vocab.commands_per_query)
 
 
+@pytest.mark.parametrize("fused", [False, True])
 @pytest.mark.parametrize("variant", ["quart", "quart-online-10"])
-def test_cached_greedy_decoding_agrees_with_teacher_forcing(variant):
+def test_cached_greedy_decoding_agrees_with_teacher_forcing(variant, fused):
     """The KV-cached, constrained answer is, position by position, the best allowed id of the
-    full model's logits given the answer so far (and only allowed rows of the head are used)."""
+    full model's logits given the answer so far (and only allowed rows of the head are used);
+    with the prefix as separate tokens and as one token on the BOS row alike."""
     vocab = vocabs()[variant]
     torch.manual_seed(3)
-    model = VLAModel(VLAConfig(variant=variant, **TINY), vocab.vocab_size, vocab.tokens_per_query).eval()
+    shape = dict(image_summary=True, backbone_grid=False, fused_prefix=True) if fused else {}
+    model = VLAModel(VLAConfig(variant=variant, **TINY, **shape), vocab.vocab_size, vocab.tokens_per_query).eval()
     rng = np.random.default_rng(3)
     images = torch.tensor(rng.integers(0, 255, (4, 64, 64, 3)), dtype=torch.uint8)
     text = HashingEncoder().encode([f"go to thing {i}" for i in range(4)])
@@ -984,6 +987,42 @@ def test_cached_greedy_decoding_agrees_with_teacher_forcing(variant):
         logits = model(images, text, proprio, ids)
     for p, (lo, hi) in enumerate(allowed):
         assert torch.equal(ids[:, p], logits[:, p, lo:hi].argmax(-1) + lo)
+
+
+def test_fused_prefix_is_one_row_that_carries_image_instruction_and_proprio():
+    """With fused_prefix the backbone's first call reads one row (the prefix summed into BOS),
+    and the answer's logits still depend on the image, the instruction and the proprio."""
+    with pytest.raises(ValueError, match="fused_prefix: true needs image_summary"):
+        VLAConfig(**TINY, fused_prefix=True)
+    with pytest.raises(ValueError, match="fused_prefix: true needs image_summary"):
+        VLAConfig(**TINY, fused_prefix=True, image_summary=True, backbone_grid=True)
+    cfg = VLAConfig(**TINY, image_summary=True, backbone_grid=False, fused_prefix=True)
+    assert cfg.prefix_len == 0
+    vocab = vocabs()["quart-online-10"]
+    torch.manual_seed(5)
+    model = VLAModel(cfg, vocab.vocab_size, vocab.tokens_per_query).eval()
+    rng = np.random.default_rng(5)
+    images = torch.tensor(rng.integers(0, 255, (2, 64, 64, 3)), dtype=torch.uint8)
+    text = HashingEncoder().encode(["go to the red ball", "go to the blue cube"])
+    proprio = torch.tensor(rng.normal(size=(2, 23)), dtype=torch.float32)
+    rows = []
+    hook = model.backbone.register_forward_hook(
+        lambda module, args, kwargs, out: rows.append(kwargs["inputs_embeds"].shape[1]), with_kwargs=True
+    )
+    targets = torch.zeros((2, vocab.tokens_per_query), dtype=torch.long)
+    with torch.no_grad():
+        assert model.prefix(images, text, proprio).shape == (2, 1, cfg.hidden)
+        model.generate(images, text, proprio, [vocab.allowed_range(p) for p in range(vocab.tokens_per_query)])
+        assert rows == [1] * vocab.tokens_per_query  # the prefill is one row, as every decode step
+        base = model(images, text, proprio, targets)
+        assert base.shape == (2, vocab.tokens_per_query, vocab.vocab_size)
+        for changed in (
+            model(images.flip(2), text, proprio, targets),
+            model(images, text.flip(0), proprio, targets),
+            model(images, text, proprio + 1.0, targets),
+        ):
+            assert not torch.allclose(changed[:, 0], base[:, 0])
+    hook.remove()
 
 
 def test_text_features_computed_once_per_instruction_give_the_same_answer():

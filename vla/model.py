@@ -3,7 +3,8 @@
 Backbone: a small decoder-only Llama built from a `transformers` config (no download),
 with its KV cache, so a pretrained LLM/VLM can take its place on a bigger machine. The
 prefix is [instruction token, proprio token, image tokens (unless `backbone_grid` is off),
-image-summary token (with `image_summary`)], then BOS and the answer's action tokens.
+image-summary token (with `image_summary`)], then BOS and the answer's action tokens; with
+`fused_prefix` the prefix is one vector added to the BOS row, so the prefill is one row.
 Vision: a conv encoder trained with the model (no vision weights exist offline).
 Language: a frozen sentence embedding (`vla.text`) projected to one token.
 Both vocabularies (`vla.actions`) run on the very same backbone and prefix.
@@ -90,6 +91,13 @@ class VLAConfig:
     # renders the earlier frame for every query (`tasks.loop`), the current one standing in
     # where none exists yet.
     previous_frame_steps: int = 0
+    # The whole prefix as one token: the instruction token, the proprio token and the image
+    # summary are summed into the BOS position's input, so the backbone's first call (the
+    # prefill) is one row like every decode step. Why: on a CPU a matrix product of 2-5 rows
+    # costs 2-4 one-row ones (a 4-token prefill cost about 2.2 decode steps on the thirty-first
+    # session's AMD EPYC), and the prefill is the share of an answer both vocabularies pay
+    # alike (BENCHMARKS.md, "One prefix token"). Needs image_summary and no backbone_grid.
+    fused_prefix: bool = False
     dropout: float = 0.0
 
     def __post_init__(self) -> None:
@@ -116,9 +124,14 @@ class VLAConfig:
             raise ValueError(f"image_pool must be 'avg' or 'max', got {self.image_pool!r}")
         if self.previous_frame_steps < 0:
             raise ValueError(f"previous_frame_steps must be >= 0, got {self.previous_frame_steps}")
+        if self.fused_prefix and (self.backbone_grid or not self.image_summary):
+            raise ValueError("fused_prefix: true needs image_summary: true and backbone_grid: false")
 
     @property
     def prefix_len(self) -> int:
+        """Backbone positions before BOS (0 with fused_prefix: the prefix rides on BOS)."""
+        if self.fused_prefix:
+            return 0
         return 2 + self.image_tokens_side**2 * int(self.backbone_grid) + int(self.image_summary)
 
 
@@ -334,7 +347,16 @@ class VLAModel(nn.Module):
             parts.append(image)
         if self.cfg.image_summary:
             parts.append(self.summary(torch.cat([image.flatten(1), text.emb], dim=1))[:, None])
+        if self.cfg.fused_prefix:
+            return parts[0] + parts[1] + parts[2]
         return torch.cat(parts, dim=1)
+
+    def backbone_input(self, prefix: torch.Tensor, answer: torch.Tensor) -> torch.Tensor:
+        """The backbone's input rows: the prefix, then the embedded answer (from BOS on); with
+        fused_prefix the one prefix token is added to the BOS row instead of standing before it."""
+        if self.cfg.fused_prefix:
+            return torch.cat([answer[:, :1] + prefix, answer[:, 1:]], dim=1)
+        return torch.cat([prefix, answer], dim=1)
 
     def turn_logits(self, prefix: torch.Tensor) -> torch.Tensor:
         """Auxiliary left-turn logit [B] from a prefix's image-summary token."""
@@ -353,7 +375,7 @@ class VLAModel(nn.Module):
         bos = torch.full((b, 1), self.bos_id, dtype=torch.long, device=targets.device)
         answer_in = torch.cat([bos, targets[:, :-1]], dim=1)
         prefix = self.prefix(images, text_emb, proprio, latency)
-        x = torch.cat([prefix, self.embed_answer(answer_in, 0)], dim=1)
+        x = self.backbone_input(prefix, self.embed_answer(answer_in, 0))
         hidden = self.backbone(inputs_embeds=x, use_cache=False).last_hidden_state
         answer = hidden[:, -targets.shape[1] :]  # answer[:, 0] is the BOS position's output
         logits = self.head(answer)
@@ -387,7 +409,7 @@ class VLAModel(nn.Module):
         t0 = time.perf_counter()
         cache = DynamicCache()
         bos = torch.full((b, 1), self.bos_id, dtype=torch.long, device=dev)
-        x = torch.cat([self.prefix(images, text_emb, proprio, latency), self.embed_answer(bos, 0)], dim=1)
+        x = self.backbone_input(self.prefix(images, text_emb, proprio, latency), self.embed_answer(bos, 0))
         hidden = self.backbone(inputs_embeds=x, cache=cache, use_cache=True).last_hidden_state[:, -1]
         stop = stop_flags(self.stop_head(hidden)) if return_stop else None
         t1 = time.perf_counter()
