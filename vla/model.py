@@ -94,9 +94,11 @@ class VLAConfig:
     # The whole prefix as one token: the instruction token, the proprio token and the image
     # summary are summed into the BOS position's input, so the backbone's first call (the
     # prefill) is one row like every decode step. Why: on a CPU a matrix product of 2-5 rows
-    # costs 2-4 one-row ones (a 4-token prefill cost about 2.2 decode steps on the thirty-first
+    # costs 2-4 one-row ones (the 4-token prefill cost about 2.2 decode steps on the thirty-second
     # session's AMD EPYC), and the prefill is the share of an answer both vocabularies pay
-    # alike (BENCHMARKS.md, "One prefix token"). Needs image_summary and no backbone_grid.
+    # alike. Tried then and not shipped: speed-up 25.67 against 24.04, but trained so
+    # quart-online-10 fell under the unseen_visual floor and quart lost about 0.1 on every split
+    # (BENCHMARKS.md, "One prefix token"). Needs image_summary and no backbone_grid.
     fused_prefix: bool = False
     dropout: float = 0.0
 
