@@ -967,24 +967,32 @@ def build_model(cfg):
     return VLAModel(cfg, vocab.vocab_size, vocab.tokens_per_query, vocab.commands_per_query)
 
 
-@pytest.mark.parametrize("fused", [False, True])
+FUSED = dict(image_summary=True, backbone_grid=False, fused_prefix=True)
+ROW_LATENCY = dict(FUSED, latency_input_steps=20, latency_every_row=True)
+
+
+@pytest.mark.parametrize("shape", [{}, FUSED, ROW_LATENCY], ids=["separate", "fused", "fused-row-latency"])
 @pytest.mark.parametrize("variant", ["quart", "quart-online-10"])
-def test_cached_greedy_decoding_agrees_with_teacher_forcing(variant, fused):
+def test_cached_greedy_decoding_agrees_with_teacher_forcing(variant, shape):
     """The KV-cached, constrained answer is, position by position, the best allowed id of the
     full model's logits given the answer so far (and only allowed rows of the head are used);
-    with the prefix as separate tokens and as one token on the BOS row alike."""
+    with the prefix as separate tokens, as one token on the BOS row, and with the latency on
+    every answer row alike."""
     vocab = vocabs()[variant]
     torch.manual_seed(3)
-    shape = dict(image_summary=True, backbone_grid=False, fused_prefix=True) if fused else {}
     model = VLAModel(VLAConfig(variant=variant, **TINY, **shape), vocab.vocab_size, vocab.tokens_per_query).eval()
     rng = np.random.default_rng(3)
     images = torch.tensor(rng.integers(0, 255, (4, 64, 64, 3)), dtype=torch.uint8)
     text = HashingEncoder().encode([f"go to thing {i}" for i in range(4)])
     proprio = torch.tensor(rng.normal(size=(4, 23)), dtype=torch.float32)
     allowed = [vocab.allowed_range(p) for p in range(vocab.tokens_per_query)]
+    latency = None
+    if shape.get("latency_input_steps"):
+        torch.nn.init.normal_(model.latency_embed.weight)  # trained-like: not the zero start
+        latency = torch.tensor([0, 5, 10, 30])
     with torch.no_grad():
-        ids = model.generate(images, text, proprio, allowed)
-        logits = model(images, text, proprio, ids)
+        ids = model.generate(images, text, proprio, allowed, latency=latency)
+        logits = model(images, text, proprio, ids, latency=latency)
     for p, (lo, hi) in enumerate(allowed):
         assert torch.equal(ids[:, p], logits[:, p, lo:hi].argmax(-1) + lo)
 
@@ -1023,6 +1031,30 @@ def test_fused_prefix_is_one_row_that_carries_image_instruction_and_proprio():
         ):
             assert not torch.allclose(changed[:, 0], base[:, 0])
     hook.remove()
+
+
+def test_latency_on_every_row_reaches_every_answer_position_and_not_the_prefix():
+    """With latency_every_row the told latency is added to each answer row's input (so the
+    logits at every position move with it) and not to the proprio token (the prefix does not)."""
+    with pytest.raises(ValueError, match="latency_every_row: true needs latency_input_steps"):
+        VLAConfig(**TINY, latency_every_row=True)
+    vocab = vocabs()["quart"]
+    torch.manual_seed(6)
+    model = VLAModel(VLAConfig(**TINY, **ROW_LATENCY), vocab.vocab_size, vocab.tokens_per_query).eval()
+    torch.nn.init.normal_(model.latency_embed.weight)
+    rng = np.random.default_rng(6)
+    images = torch.tensor(rng.integers(0, 255, (2, 64, 64, 3)), dtype=torch.uint8)
+    text = HashingEncoder().encode(["go to the red ball", "crawl under the bar"])
+    proprio = torch.tensor(rng.normal(size=(2, 23)), dtype=torch.float32)
+    targets = torch.zeros((2, vocab.tokens_per_query), dtype=torch.long)
+    now, later = torch.tensor([0, 0]), torch.tensor([10, 10])
+    with torch.no_grad():
+        assert torch.equal(model.prefix(images, text, proprio, now), model.prefix(images, text, proprio, later))
+        base = model(images, text, proprio, targets, latency=now)
+        moved = model(images, text, proprio, targets, latency=later)
+        with pytest.raises(ValueError, match="pass latency"):
+            model(images, text, proprio, targets)
+    assert not torch.isclose(base, moved).all(-1).any()  # no position is untouched
 
 
 def test_text_features_computed_once_per_instruction_give_the_same_answer():

@@ -100,6 +100,12 @@ class VLAConfig:
     # quart-online-10 fell under the unseen_visual floor and quart lost about 0.1 on every split
     # (BENCHMARKS.md, "One prefix token"). Needs image_summary and no backbone_grid.
     fused_prefix: bool = False
+    # The latency embedding added to every answer row's input (BOS and each action token)
+    # instead of to the proprio token. Why: summed with the whole prefix into one vector
+    # (fused_prefix) the told latency was read less well (validation error told no latency
+    # +11% for quart-online-10, +60% for quart); on every row it stands apart from the scene,
+    # at the cost of one vector add per decode step. Needs latency_input_steps > 0.
+    latency_every_row: bool = False
     dropout: float = 0.0
 
     def __post_init__(self) -> None:
@@ -128,6 +134,8 @@ class VLAConfig:
             raise ValueError(f"previous_frame_steps must be >= 0, got {self.previous_frame_steps}")
         if self.fused_prefix and (self.backbone_grid or not self.image_summary):
             raise ValueError("fused_prefix: true needs image_summary: true and backbone_grid: false")
+        if self.latency_every_row and not self.latency_input_steps:
+            raise ValueError("latency_every_row: true needs latency_input_steps > 0 (a latency to tell)")
 
     @property
     def prefix_len(self) -> int:
@@ -340,10 +348,8 @@ class VLAModel(nn.Module):
             proprio = proprio * self.proprio_keep
         image = self.image(images, conditioning=text.image)
         state = self.proprio_proj(proprio)
-        if self.cfg.latency_input_steps:
-            if latency is None:
-                raise ValueError("this planner reads its latency (model.latency_input_steps > 0): pass latency")
-            state = state + self.latency_embed(latency.long().clamp(0, self.cfg.latency_input_steps))
+        if self.cfg.latency_input_steps and not self.cfg.latency_every_row:
+            state = state + self.latency_vector(latency)
         parts = [text.token[:, None], state[:, None]]
         if self.cfg.backbone_grid:
             parts.append(image)
@@ -352,6 +358,16 @@ class VLAModel(nn.Module):
         if self.cfg.fused_prefix:
             return parts[0] + parts[1] + parts[2]
         return torch.cat(parts, dim=1)
+
+    def latency_vector(self, latency: torch.Tensor | None) -> torch.Tensor:
+        """[B, hidden] embedding of the told latency (control steps, clamped to latency_input_steps)."""
+        if latency is None:
+            raise ValueError("this planner reads its latency (model.latency_input_steps > 0): pass latency")
+        return self.latency_embed(latency.long().clamp(0, self.cfg.latency_input_steps))
+
+    def row_latency(self, latency: torch.Tensor | None) -> torch.Tensor | None:
+        """[B, 1, hidden] added to every answer row with latency_every_row, else None."""
+        return self.latency_vector(latency)[:, None] if self.cfg.latency_every_row else None
 
     def backbone_input(self, prefix: torch.Tensor, answer: torch.Tensor) -> torch.Tensor:
         """The backbone's input rows: the prefix, then the embedded answer (from BOS on); with
@@ -366,9 +382,11 @@ class VLAModel(nn.Module):
             raise ValueError("turn_logits needs model.image_summary: true")
         return self.turn_head(prefix[:, -1])[:, 0]
 
-    def embed_answer(self, ids: torch.Tensor, start: int) -> torch.Tensor:
+    def embed_answer(self, ids: torch.Tensor, start: int, row_latency: torch.Tensor | None = None) -> torch.Tensor:
+        """Answer rows' inputs: token + position (+ the `row_latency` latency vector)."""
         pos = torch.arange(start, start + ids.shape[1], device=ids.device)
-        return self.action_embed(ids) + self.answer_pos(pos)[None]
+        x = self.action_embed(ids) + self.answer_pos(pos)[None]
+        return x if row_latency is None else x + row_latency
 
     def forward(self, images, text_emb, proprio, targets: torch.Tensor, aux: bool = False, latency=None):
         """Teacher forcing: logits [B, T, V] predicting `targets` [B, T]; with `aux`, also a dict
@@ -377,7 +395,7 @@ class VLAModel(nn.Module):
         bos = torch.full((b, 1), self.bos_id, dtype=torch.long, device=targets.device)
         answer_in = torch.cat([bos, targets[:, :-1]], dim=1)
         prefix = self.prefix(images, text_emb, proprio, latency)
-        x = self.backbone_input(prefix, self.embed_answer(answer_in, 0))
+        x = self.backbone_input(prefix, self.embed_answer(answer_in, 0, self.row_latency(latency)))
         hidden = self.backbone(inputs_embeds=x, use_cache=False).last_hidden_state
         answer = hidden[:, -targets.shape[1] :]  # answer[:, 0] is the BOS position's output
         logits = self.head(answer)
@@ -411,7 +429,8 @@ class VLAModel(nn.Module):
         t0 = time.perf_counter()
         cache = DynamicCache()
         bos = torch.full((b, 1), self.bos_id, dtype=torch.long, device=dev)
-        x = self.backbone_input(self.prefix(images, text_emb, proprio, latency), self.embed_answer(bos, 0))
+        row_latency = self.row_latency(latency)
+        x = self.backbone_input(self.prefix(images, text_emb, proprio, latency), self.embed_answer(bos, 0, row_latency))
         hidden = self.backbone(inputs_embeds=x, cache=cache, use_cache=True).last_hidden_state[:, -1]
         stop = stop_flags(self.stop_head(hidden)) if return_stop else None
         t1 = time.perf_counter()
@@ -422,7 +441,7 @@ class VLAModel(nn.Module):
             logits = nn.functional.linear(hidden, self.head.weight[lo:hi], self.head.bias[lo:hi])
             out[:, p] = logits.argmax(-1) + lo
             if p + 1 < len(allowed):
-                e = self.embed_answer(out[:, p : p + 1], p + 1)
+                e = self.embed_answer(out[:, p : p + 1], p + 1, row_latency)
                 hidden = self.backbone(inputs_embeds=e, cache=cache, use_cache=True).last_hidden_state[:, -1]
         if timings is not None:
             timings["prefill_s"] = t1 - t0
