@@ -104,7 +104,10 @@ class VLAConfig:
     # instead of to the proprio token. Why: summed with the whole prefix into one vector
     # (fused_prefix) the told latency was read less well (validation error told no latency
     # +11% for quart-online-10, +60% for quart); on every row it stands apart from the scene,
-    # at the cost of one vector add per decode step. Needs latency_input_steps > 0.
+    # at the cost of one vector add per decode step. Tried with fused_prefix in the thirty-third
+    # session and not shipped: quart read it better (told no latency 0.0298 against 0.0386),
+    # quart-online-10 not, and quart stayed about 0.1 weaker in the closed loop (BENCHMARKS.md,
+    # "The latency on every answer row"). Needs latency_input_steps > 0.
     latency_every_row: bool = False
     dropout: float = 0.0
 
