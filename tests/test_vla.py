@@ -1004,7 +1004,7 @@ def test_fused_prefix_is_one_row_that_carries_image_instruction_and_proprio():
         VLAConfig(**TINY, fused_prefix=True)
     with pytest.raises(ValueError, match="fused_prefix: true needs image_summary"):
         VLAConfig(**TINY, fused_prefix=True, image_summary=True, backbone_grid=True)
-    cfg = VLAConfig(**TINY, image_summary=True, backbone_grid=False, fused_prefix=True)
+    cfg = VLAConfig(**TINY, **FUSED)
     assert cfg.prefix_len == 0
     vocab = vocabs()["quart-online-10"]
     torch.manual_seed(5)
