@@ -13,7 +13,7 @@ from locomotion.config import load_config
 from locomotion.policy import SHIPPED_WALKER
 from tests.test_dataset import fake_episode
 from vla.actions import ACDVocab, BinVocab
-from vla.model import VLAConfig, VLAModel
+from vla.model import FEW_ROWS, FewRowLinear, VLAConfig, VLAModel
 from vla.planner import Planner, PlannerError, load_planner, save_planner
 from vla.text import ColourPriorEncoder, HashingEncoder
 
@@ -995,6 +995,39 @@ def test_cached_greedy_decoding_agrees_with_teacher_forcing(variant, shape):
         logits = model(images, text, proprio, ids, latency=latency)
     for p, (lo, hi) in enumerate(allowed):
         assert torch.equal(ids[:, p], logits[:, p, lo:hi].argmax(-1) + lo)
+
+
+@pytest.mark.parametrize("bias", [True, False])
+def test_few_row_linear_equals_linear_and_keeps_training_on_its_path(bias):
+    """The backbone's linears compute few-row inference calls as W @ x^T: the same values as
+    nn.Linear up to float rounding, a contiguous result (attention's fast kernel needs it),
+    the state-dict keys of nn.Linear, and nn.Linear's own path with grad on (training)."""
+    torch.manual_seed(5)
+    plain = torch.nn.Linear(48, 40, bias=bias)
+    few = FewRowLinear(48, 40, bias=bias)
+    few.load_state_dict(plain.state_dict())
+    for shape in [(1, 48), (2, 48), (1, 4, 48), (3, 5, 48), (1, FEW_ROWS, 48), (2, FEW_ROWS, 48)]:
+        x = torch.randn(shape)
+        with torch.no_grad():
+            got = few(x)
+        assert got.shape == (*shape[:-1], 40) and got.is_contiguous()
+        torch.testing.assert_close(got, plain(x).detach(), rtol=1e-5, atol=1e-5)
+    seen = []
+    orig_mm = torch.mm
+    try:
+        torch.mm = lambda *a: seen.append(1) or orig_mm(*a)
+        with torch.no_grad():
+            few(torch.randn(1, 4, 48))
+        assert seen, "a 4-row inference call takes the W @ x^T path"
+        seen.clear()
+        x = torch.randn(1, 4, 48, requires_grad=True)
+        few(x).sum().backward()
+        assert not seen and x.grad is not None, "with grad on nn.Linear's path runs"
+    finally:
+        torch.mm = orig_mm
+    model = build_model(VLAConfig(variant="quart", **TINY))
+    kinds = {type(m) for m in model.backbone.modules() if isinstance(m, torch.nn.Linear)}
+    assert kinds == {FewRowLinear}
 
 
 def test_fused_prefix_is_one_row_that_carries_image_instruction_and_proprio():

@@ -26,6 +26,29 @@ VARIANTS = ("quart", "quart-online-1", "quart-online-5", "quart-online-10")
 VELOCITY_DIMS = 4  # proprio = [base velocity (3), yaw rate, roll, pitch, height, foot contacts (4), command (12)]
 
 
+FEW_ROWS = 16  # FewRowLinear's path: inference calls of 2..FEW_ROWS rows on the CPU
+
+
+class FewRowLinear(nn.Linear):
+    """nn.Linear whose few-row inference calls on the CPU compute W @ x^T instead of x @ W^T.
+
+    Why: the prefill of one query is a handful of rows (4 for the shipped planners), and the
+    CPU BLAS runs a GEMM with 2-16 rows and a 256-768 inner size 2-3x slower as x @ W^T than
+    as W @ x^T at two threads (BENCHMARKS.md, "The prefill's few-row products"); one row is a
+    GEMV either way and keeps nn.Linear's path, as do training (grad on) and batches. The
+    same weights and state-dict keys; answers equal to float rounding."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        rows = x.numel() // self.in_features
+        if 1 < rows <= FEW_ROWS and x.device.type == "cpu" and not torch.is_grad_enabled():
+            # contiguous: a transposed result would send attention down SDPA's slow math path
+            y = torch.mm(self.weight, x.reshape(rows, self.in_features).t()).t().contiguous()
+            if self.bias is not None:
+                y = y + self.bias
+            return y.view(*x.shape[:-1], self.out_features)
+        return super().forward(x)
+
+
 @dataclass
 class VLAConfig:
     variant: str = "quart-online-10"
@@ -328,6 +351,9 @@ class VLAModel(nn.Module):
         )
         llama._attn_implementation = "sdpa"
         self.backbone = LlamaModel(llama)
+        for module in self.backbone.modules():
+            if type(module) is nn.Linear:
+                module.__class__ = FewRowLinear  # the prefill's few rows on the faster product
         self.backbone.embed_tokens = None  # we always pass inputs_embeds
         self.head = nn.Linear(h, vocab_size)
         if cfg.stop_head:  # class k < N: the episode ends at the chunk's step k; class N: not in this chunk
