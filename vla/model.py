@@ -39,14 +39,17 @@ class FewRowLinear(nn.Linear):
     same weights and state-dict keys; answers equal to float rounding."""
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        # the one-row decode step comes first and pays one comparison (it runs 11 times a quart answer)
+        if x.numel() == self.in_features:
+            return nn.functional.linear(x, self.weight, self.bias)
         rows = x.numel() // self.in_features
-        if 1 < rows <= FEW_ROWS and x.device.type == "cpu" and not torch.is_grad_enabled():
+        if rows <= FEW_ROWS and x.device.type == "cpu" and not torch.is_grad_enabled():
             # contiguous: a transposed result would send attention down SDPA's slow math path
             y = torch.mm(self.weight, x.reshape(rows, self.in_features).t()).t().contiguous()
             if self.bias is not None:
                 y = y + self.bias
             return y.view(*x.shape[:-1], self.out_features)
-        return super().forward(x)
+        return nn.functional.linear(x, self.weight, self.bias)
 
 
 @dataclass
