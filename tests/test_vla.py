@@ -630,6 +630,26 @@ def test_first_frame_probe_script_runs(capsys, load_script):
     assert 0.0 <= out["test_turn_accuracy"] <= 1.0
 
 
+def test_bench_ab_alternates_the_trees_and_summarises_each(load_script):
+    """scripts/bench_ab.py runs the two trees A-B, B-A, ... and summarises each tree's runs; an
+    unknown base revision is a clear error before any bench runs."""
+    ab = load_script("bench_ab")
+    assert ab.run_order(3) == [(0, "base"), (0, "other"), (1, "other"), (1, "base"), (2, "base"), (2, "other")]
+
+    def run(speedup, quart_ms):
+        timing = {"latency_ms": quart_ms, "prefill_ms": 6.0, "per_token_ms": 3.0}
+        return {
+            "quart": timing,
+            "quart-online-10": {**timing, "latency_ms": 10 * quart_ms / speedup, "speedup_vs_quart": speedup},
+        }
+
+    s = ab.summarize([run(24.0, 40.0), run(25.5, 44.0), run(25.0, 42.0)])
+    assert s["speedups"] == [24.0, 25.0, 25.5] and s["speedup_median"] == 25.0 and s["runs_at_target"] == 2
+    assert s["quart_latency_ms"] == 42.0 and s["runs"] == 3
+    with pytest.raises(SystemExit, match="not a commit"):
+        ab.base_tree("no-such-revision-xyz", Path("/nonexistent"))
+
+
 def test_target_shift_labels_a_frame_with_later_commands(tmp_path):
     from locomotion.config import ConfigError
     from vla.data import PlannerData
