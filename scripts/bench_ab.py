@@ -10,7 +10,8 @@ with the machine's state by more than most code changes move it (BENCHMARKS.md, 
 prefill's few-row products"), and a single run of each is no comparison.
 
 `--base` is a git revision, checked out once as a detached worktree under `--out`; `--other`
-is the tree to compare it with (default: this checkout, uncommitted changes included). Every
+is the tree to compare it with (default: this checkout, uncommitted changes included; the base's
+worktree stays for the next comparison: `git worktree remove <out>/tree_<commit>` drops it). Every
 run's JSON is kept under `--out` (written whole or not at all); a run whose file exists is
 not repeated, so an interrupted comparison resumes. Prints, per tree: the speed-ups sorted,
 their median, how many reach 25, and the median answer, prefill and per-token milliseconds of
@@ -53,7 +54,10 @@ def base_tree(rev: str, out: Path) -> Path:
     commit = found.stdout.strip()
     tree = out / f"tree_{commit[:10]}"
     if not (tree / "vla" / "bench.py").exists():
-        subprocess.run(["git", "worktree", "add", "--detach", "-f", str(tree), commit], cwd=ROOT, check=True)
+        # git's own messages go to stderr: stdout is the --json summary
+        subprocess.run(
+            ["git", "worktree", "add", "--detach", "-f", str(tree), commit], cwd=ROOT, check=True, stdout=sys.stderr
+        )
     return tree
 
 
