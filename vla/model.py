@@ -36,7 +36,8 @@ class FewRowLinear(nn.Linear):
     CPU BLAS runs a GEMM with 2-16 rows and a 256-768 inner size 2-3x slower as x @ W^T than
     as W @ x^T at two threads (BENCHMARKS.md, "The prefill's few-row products"); one row is a
     GEMV either way and keeps nn.Linear's path, as do training (grad on) and batches. The
-    same weights and state-dict keys; answers equal to float rounding."""
+    same weights and state-dict keys; answers equal to float rounding. Measured there too: the
+    one-row decode steps after this prefill ran 0.03-0.13 ms slower each, not explained."""
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         # the one-row decode step comes first and pays one comparison (it runs 11 times a quart answer)
