@@ -1,3 +1,4 @@
+import json
 import os
 import subprocess
 import sys
@@ -630,7 +631,7 @@ def test_first_frame_probe_script_runs(capsys, load_script):
     assert 0.0 <= out["test_turn_accuracy"] <= 1.0
 
 
-def test_bench_ab_alternates_the_trees_and_summarises_each(load_script):
+def test_bench_ab_alternates_the_trees_and_summarises_each(load_script, tmp_path):
     """scripts/bench_ab.py runs the two trees A-B, B-A, ... and summarises each tree's runs; an
     unknown base revision is a clear error before any bench runs."""
     ab = load_script("bench_ab")
@@ -648,6 +649,9 @@ def test_bench_ab_alternates_the_trees_and_summarises_each(load_script):
     assert s["quart_latency_ms"] == 42.0 and s["runs"] == 3
     with pytest.raises(SystemExit, match="not a commit"):
         ab.base_tree("no-such-revision-xyz", Path("/nonexistent"))
+    kept = tmp_path / "base_0.json"  # a run already on disk is read back, not repeated (resume)
+    kept.write_text(json.dumps(run(24.5, 41.0)))
+    assert ab.bench_once(Path("/nonexistent"), kept, 10, [])["quart-online-10"]["speedup_vs_quart"] == 24.5
 
 
 def test_target_shift_labels_a_frame_with_later_commands(tmp_path):
