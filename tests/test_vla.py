@@ -1153,6 +1153,54 @@ def test_text_features_computed_once_per_instruction_give_the_same_answer():
     assert not torch.equal(red.image["colour"][0], blue.image["colour"][0])
 
 
+def test_folded_image_summary_gives_the_prefix_of_the_layers_one_by_one():
+    """A planner computes the image summary from the pooled conv map in one product
+    (`summary_image_weight`: its first layer composed with the 1x1 output conv, the image
+    tokens' constants and the instruction folded into a bias): the same prefix as the layers
+    one by one, to float rounding, for a batch of frames and instructions; a fresh snapshot
+    after the weights change (`Planner.weights_changed`); refused where the backbone reads
+    the image tokens themselves."""
+    cfg = VLAConfig(**TINY, film=True, image_summary=True, backbone_grid=False, latency_input_steps=20)
+    vocab = BinVocab()
+    torch.manual_seed(5)
+    model = VLAModel(cfg, vocab.vocab_size, vocab.tokens_per_query).eval()
+    with torch.no_grad():
+        for lin in model.image.film:
+            torch.nn.init.normal_(lin.weight, std=0.05)
+        torch.nn.init.normal_(model.image.pos, std=0.5)  # zero-initialised: its fold would go untested
+        torch.nn.init.normal_(model.image.out.bias, std=0.5)
+    rng = np.random.default_rng(5)
+    images = torch.tensor(rng.integers(0, 255, (3, 64, 64, 3)), dtype=torch.uint8)
+    proprio = torch.tensor(rng.normal(size=(3, 23)), dtype=torch.float32)
+    text = HashingEncoder().encode(["go to the red ball", "crawl under the bar", "go to the blue cube"])
+    latency = torch.tensor([0, 7, 20])
+    with torch.no_grad():
+        layers = model.prefix(images, text, proprio, latency)
+        folded = model.prefix(images, model.text_features(text, model.summary_image_weight()), proprio, latency)
+    assert folded.shape == layers.shape
+    torch.testing.assert_close(folded, layers, rtol=1e-5, atol=1e-5)
+    assert not torch.equal(folded[:, 2], model.prefix(images.flip(0), text, proprio, latency)[:, 2])
+
+    planner = Planner(model, vocab, text_encoder=HashingEncoder())
+    image, prop = images[0].numpy(), proprio[0].numpy()
+    before = planner._text_features("go to the red ball").summary_in[0].clone()
+    with torch.no_grad():
+        model.image.out.weight.mul_(2.0)
+    planner.weights_changed()
+    assert planner._text_cache == {}
+    after = planner._text_features("go to the red ball")
+    torch.testing.assert_close(after.summary_in[0], 2.0 * before)
+    with torch.no_grad():
+        want = model.generate(images[:1], text[:1], proprio[:1], planner.allowed, latency=latency[:1])
+    planner.latency_steps = 0
+    assert planner.act_raw(image, "go to the red ball", prop)[1]["token_ids"] == want[0].tolist()
+
+    grid = VLAModel(VLAConfig(**TINY, image_summary=True), vocab.vocab_size, vocab.tokens_per_query)
+    with pytest.raises(ValueError, match="backbone_grid: false"):
+        grid.summary_image_weight()
+    assert Planner(grid, vocab, text_encoder=HashingEncoder())._text_features("go").summary_in is None
+
+
 def test_colour_match_map_over_channel_planes_equals_the_per_pixel_formula():
     """The map is computed over channel planes for speed; it must equal, to the bit, the
     per-pixel formula the shipped planners were trained with."""

@@ -270,6 +270,13 @@ class ImageEncoder(nn.Module):
         self, images: torch.Tensor, text: torch.Tensor | None = None, conditioning: dict | None = None
     ) -> torch.Tensor:
         """`conditioning`: this instruction's `conditioning(text)`, if already computed."""
+        return self.out(self.pooled(images, text, conditioning)).flatten(2).transpose(1, 2) + self.pos
+
+    def pooled(
+        self, images: torch.Tensor, text: torch.Tensor | None = None, conditioning: dict | None = None
+    ) -> torch.Tensor:
+        """The pooled conv map [B, C, side, side] before the 1x1 output conv: everything of
+        `forward` but its last, linear step (which `VLAModel.summary_image_weight` folds away)."""
         if images.shape[-1] != self.in_channels:
             raise ValueError(
                 f"this image encoder reads {self.in_channels} channels per pixel "
@@ -291,7 +298,7 @@ class ImageEncoder(nn.Module):
                 scale, shift = cond["film"][k]
                 x = x * (1.0 + scale) + shift
             x = nn.functional.gelu(x)
-        return self.out(self.pool(x)).flatten(2).transpose(1, 2) + self.pos
+        return self.pool(x)
 
 
 @dataclass
@@ -304,6 +311,9 @@ class TextFeatures:
     emb: torch.Tensor
     token: torch.Tensor
     image: dict
+    # the image summary's first layer folded for frozen weights (`VLAModel.text_features` with
+    # `summary_image_weight`): (weight on the pooled conv map, bias holding this instruction's share)
+    summary_in: tuple[torch.Tensor, torch.Tensor] | None = None
 
 
 class VLAModel(nn.Module):
@@ -364,9 +374,42 @@ class VLAModel(nn.Module):
         if cfg.stop_head:  # class k < N: the episode ends at the chunk's step k; class N: not in this chunk
             self.stop_head = nn.Linear(h, commands_per_query + 1)
 
-    def text_features(self, text_emb: torch.Tensor) -> TextFeatures:
-        """The prefix's instruction-only part (see `TextFeatures`)."""
-        return TextFeatures(text_emb, self.text_proj(text_emb), self.image.conditioning(text_emb))
+    def text_features(self, text_emb: torch.Tensor, summary_image_weight: torch.Tensor | None = None) -> TextFeatures:
+        """The prefix's instruction-only part (see `TextFeatures`). With `summary_image_weight`
+        (this model's `summary_image_weight()`, for weights that no longer change) also the
+        instruction's share of the image summary's first layer, which `prefix` then computes
+        from the pooled conv map directly: the same prefix to float rounding."""
+        features = TextFeatures(text_emb, self.text_proj(text_emb), self.image.conditioning(text_emb))
+        if summary_image_weight is not None:
+            first, grid_weight = self.summary[0], self._summary_grid_weight()
+            constant_tokens = self.image.pos + self.image.out.bias  # what every image token adds
+            bias = first.bias + (grid_weight * constant_tokens).sum((1, 2))
+            text_weight = first.weight[:, grid_weight.shape[1] * grid_weight.shape[2] :]
+            features.summary_in = (summary_image_weight, bias + text_emb @ text_weight.t())
+        return features
+
+    def _summary_grid_weight(self) -> torch.Tensor:
+        """The image summary's first layer's weight on the image tokens, [out, token, channel]."""
+        h, cells = self.cfg.hidden, self.cfg.image_tokens_side**2
+        return self.summary[0].weight[:, : cells * h].view(h, cells, h)
+
+    @property
+    def folds_summary(self) -> bool:
+        """Whether `summary_image_weight` applies: the backbone reads the image summary only."""
+        return self.cfg.image_summary and not self.cfg.backbone_grid
+
+    @torch.no_grad()
+    def summary_image_weight(self) -> torch.Tensor:
+        """[hidden, C * side^2]: the image summary's first linear layer over the image tokens
+        composed with the image encoder's 1x1 output conv (both linear), so that an inference
+        prefix goes from the pooled conv map to the summary in one product of half the weights
+        (2 MB instead of 4 at the shipped size) and skips the conv. A snapshot of the current
+        weights (pass it to `text_features`); only where the backbone reads no image token."""
+        if not self.folds_summary:
+            raise ValueError("summary_image_weight needs image_summary: true and backbone_grid: false")
+        conv = self.image.out.weight[:, :, 0, 0]  # [channel, C]
+        folded = torch.einsum("otj,jc->oct", self._summary_grid_weight(), conv)  # [out, C, token]
+        return folded.reshape(self.cfg.hidden, -1).contiguous()
 
     def prefix(
         self,
@@ -380,15 +423,20 @@ class VLAModel(nn.Module):
         text = text_emb if isinstance(text_emb, TextFeatures) else self.text_features(text_emb)
         if self.proprio_keep is not None:
             proprio = proprio * self.proprio_keep
-        image = self.image(images, conditioning=text.image)
         state = self.proprio_proj(proprio)
         if self.cfg.latency_input_steps and not self.cfg.latency_every_row:
             state = state + self.latency_vector(latency)
         parts = [text.token[:, None], state[:, None]]
-        if self.cfg.backbone_grid:
-            parts.append(image)
-        if self.cfg.image_summary:
-            parts.append(self.summary(torch.cat([image.flatten(1), text.emb], dim=1))[:, None])
+        if text.summary_in is not None:  # folded (see text_features): no image tokens needed
+            weight, bias = text.summary_in
+            first = nn.functional.linear(self.image.pooled(images, conditioning=text.image).flatten(1), weight, bias)
+            parts.append(self.summary[2](self.summary[1](first))[:, None])
+        else:
+            image = self.image(images, conditioning=text.image)
+            if self.cfg.backbone_grid:
+                parts.append(image)
+            if self.cfg.image_summary:
+                parts.append(self.summary(torch.cat([image.flatten(1), text.emb], dim=1))[:, None])
         if self.cfg.fused_prefix:
             return parts[0] + parts[1] + parts[2]
         return torch.cat(parts, dim=1)

@@ -99,6 +99,17 @@ class Planner:
         self.trained_fingerprint: str | None = None  # the tokens it was trained on (from its file)
         self.tokenizer_file: Path | None = None  # the tokenizer it decodes with, if not the shipped one
         self._text_cache: dict[str, TextFeatures] = {}
+        self._summary_image_weight: torch.Tensor | None = None
+        self.weights_changed()
+
+    def weights_changed(self) -> None:
+        """Drop what the planner computed from the model's weights once (each instruction's
+        text features, the folded image-summary weight) and compute it afresh: call it after
+        changing the weights of a model a planner wraps (it assumes them frozen once loaded)."""
+        self._text_cache.clear()
+        if self.model.folds_summary:
+            with torch.inference_mode():
+                self._summary_image_weight = self.model.summary_image_weight()
 
     def reset(self, task=None) -> None:
         pass
@@ -153,14 +164,16 @@ class Planner:
 
     def _text_features(self, instruction: str) -> TextFeatures:
         """The instruction's share of the prefix, computed once per instruction string (it is
-        constant over an episode) and reused: the same values as computing it every query.
-        The weights are frozen once loaded; a planner whose model is trained further needs
-        `self._text_cache.clear()`."""
+        constant over an episode) and reused: the same values as computing it every query
+        (with the image summary's first layer folded, `VLAModel.text_features`: to float
+        rounding). The weights are frozen once loaded; a planner whose model is trained further
+        needs `weights_changed()`."""
         features = self._text_cache.get(instruction)
         if features is None:
             if len(self._text_cache) >= TEXT_CACHE_SIZE:
                 self._text_cache.clear()
-            features = self.model.text_features(self.text.encode([instruction]).to(self.device))
+            embedding = self.text.encode([instruction]).to(self.device)
+            features = self.model.text_features(embedding, self._summary_image_weight)
             self._text_cache[instruction] = features
         return features
 
