@@ -69,6 +69,21 @@ def _conv_stack(c_in: int, hidden: int, c_out: int, layers: int, kernel: int) ->
     return nn.Sequential(*mods)
 
 
+def _conv_as_product(h: torch.Tensor, conv: nn.Conv1d) -> torch.Tensor:
+    """[B, C, N] -> [B, O, N]: `conv` after `_conv_stack`'s length-preserving zero padding, as
+    one product W [O, C k] @ windows [C k, B N]. The same values to float rounding; why: on the
+    planner's every answer the CPU runs these few-column convolutions (10 steps) slower through
+    the convolution kernels than as this product (BENCHMARKS.md, "The image summary folded")."""
+    b, _, n = h.shape
+    k = conv.kernel_size[0]
+    windows = F.pad(h, ((k - 1) // 2, k // 2)).unfold(2, k, 1)  # [B, C, N, k]
+    columns = windows.permute(1, 3, 0, 2).reshape(-1, b * n)  # [C k, B N], row c k + j
+    out = torch.mm(conv.weight.view(conv.out_channels, -1), columns)
+    if conv.bias is not None:
+        out = out + conv.bias[:, None]
+    return out.view(-1, b, n).transpose(0, 1)
+
+
 class ACDModel(nn.Module):
     def __init__(self, cfg: ACDConfig) -> None:
         super().__init__()
@@ -171,10 +186,14 @@ class ACDModel(nn.Module):
 
     def decode_first_stage(self, h: torch.Tensor) -> torch.Tensor:
         """[B, hidden * N] output of the decoder's first convolution (before its GELU: a sum of
-        `first_stage_table` rows) -> [B, N, 12] normalised: the decoder from its first GELU on."""
+        `first_stage_table` rows) -> [B, N, 12] normalised: the decoder from its first GELU on,
+        each later convolution as one matrix product (`_conv_as_product`)."""
         h = h.view(h.shape[0], -1, self.cfg.chunk_len)
         for layer in islice(self.decoder, 2, None):
-            h = layer(h)
+            if isinstance(layer, nn.Conv1d):
+                h = _conv_as_product(h, layer)
+            elif not isinstance(layer, nn.ConstantPad1d):  # the padding is _conv_as_product's
+                h = layer(h)
         return h.transpose(1, 2)
 
     @torch.no_grad()

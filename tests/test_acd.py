@@ -77,6 +77,21 @@ def test_fast_codebook_lookup_matches_the_rvq():
     torch.testing.assert_close(model.lookup(idx), model.rvq.get_output_from_indices(idx))
 
 
+def test_decoder_convolutions_as_products_equal_the_padded_layers():
+    """`decode_first_stage` runs each later decoder convolution as one matrix product: the
+    same values as `_conv_stack`'s pad + Conv1d, for even and odd kernels and any batch."""
+    from acd.model import _conv_as_product, _conv_stack
+
+    torch.manual_seed(1)
+    for kernel in (3, 4, 5):
+        stack = _conv_stack(6, 8, 5, 2, kernel)  # pad, conv, GELU, pad, conv
+        for batch in (1, 3):
+            h = torch.randn(batch, 6, 10)
+            for pad, conv in ((stack[0], stack[1]), (stack[3], stack[4])):
+                torch.testing.assert_close(_conv_as_product(h, conv), conv(pad(h)))
+                h = torch.randn(batch, conv.out_channels, 10)
+
+
 def test_precomputed_first_stage_decodes_like_the_layers():
     torch.manual_seed(0)
     cfg = ACDConfig(chunk_len=10, latent_steps=2, dim=16, hidden=12, codebook_size=32, num_quantizers=3)

@@ -253,13 +253,15 @@ class ImageEncoder(nn.Module):
 
     def conditioning(self, text: torch.Tensor | None) -> dict:
         """What the encoder takes from the instruction alone: the FiLM scales and shifts of each
-        conv stage ("film") and the named colour ("colour"). Separate from `forward` so that a
-        planner computes it once per instruction, not once per query (`VLAModel.text_features`)."""
+        conv stage ("film": the factor 1 + scale, the shift) and the named colour ("colour").
+        Separate from `forward` so that a planner computes it once per instruction, not once
+        per query (`VLAModel.text_features`)."""
         out: dict = {}
         if self.film is not None:
             if text is None:
                 raise ValueError("this image encoder is FiLM-conditioned: pass the instruction embedding")
-            out["film"] = [lin(text)[:, :, None, None].chunk(2, dim=1) for lin in self.film]
+            film = [lin(text)[:, :, None, None].chunk(2, dim=1) for lin in self.film]
+            out["film"] = [(1.0 + scale, shift) for scale, shift in film]
         if self.colour_match:
             if text is None:
                 raise ValueError("this image encoder matches the named colour: pass the instruction embedding")
@@ -295,8 +297,8 @@ class ImageEncoder(nn.Module):
         for k, conv in enumerate(self.convs):
             x = conv(x)
             if self.film is not None:
-                scale, shift = cond["film"][k]
-                x = x * (1.0 + scale) + shift
+                factor, shift = cond["film"][k]
+                x = x * factor + shift
             x = nn.functional.gelu(x)
         return self.pool(x)
 
