@@ -1154,12 +1154,13 @@ def test_text_features_computed_once_per_instruction_give_the_same_answer():
 
 
 def test_folded_image_summary_gives_the_prefix_of_the_layers_one_by_one():
-    """A planner computes the image summary from the pooled conv map in one product
-    (`summary_image_weight`: its first layer composed with the 1x1 output conv, the image
-    tokens' constants and the instruction folded into a bias): the same prefix as the layers
-    one by one, to float rounding, for a batch of frames and instructions; a fresh snapshot
-    after the weights change (`Planner.weights_changed`); refused where the backbone reads
-    the image tokens themselves."""
+    """A planner folds the prefix's linear steps (`frozen_weights`): FiLM into the image
+    encoder's convs, and the image summary computed from the pooled conv map in one product
+    (its first layer composed with the 1x1 output conv, the image tokens' constants and the
+    instruction folded into a bias): the same prefix as the layers one by one, to float
+    rounding, query by query for three instructions; a fresh snapshot after the weights
+    change (`Planner.weights_changed`); the summary not folded where the backbone reads the
+    image tokens themselves."""
     cfg = VLAConfig(**TINY, film=True, image_summary=True, backbone_grid=False, latency_input_steps=20)
     vocab = BinVocab()
     torch.manual_seed(5)
@@ -1176,7 +1177,13 @@ def test_folded_image_summary_gives_the_prefix_of_the_layers_one_by_one():
     latency = torch.tensor([0, 7, 20])
     with torch.no_grad():
         layers = model.prefix(images, text, proprio, latency)
-        folded = model.prefix(images, model.text_features(text, model.summary_image_weight()), proprio, latency)
+        frozen = model.frozen_weights()
+        with pytest.raises(ValueError, match="one instruction"):
+            model.text_features(text, frozen)  # FiLM folded into the convs: one instruction's weights
+        one = [slice(i, i + 1) for i in range(3)]
+        folded = torch.cat(
+            [model.prefix(images[i], model.text_features(text[i], frozen), proprio[i], latency[i]) for i in one]
+        )
     assert folded.shape == layers.shape
     torch.testing.assert_close(folded, layers, rtol=1e-5, atol=1e-5)
     assert not torch.equal(folded[:, 2], model.prefix(images.flip(0), text, proprio, latency)[:, 2])
@@ -1195,10 +1202,11 @@ def test_folded_image_summary_gives_the_prefix_of_the_layers_one_by_one():
     planner.latency_steps = 0
     assert planner.act_raw(image, "go to the red ball", prop)[1]["token_ids"] == want[0].tolist()
 
-    grid = VLAModel(VLAConfig(**TINY, image_summary=True), vocab.vocab_size, vocab.tokens_per_query)
+    grid = VLAModel(VLAConfig(**TINY, film=True, image_summary=True), vocab.vocab_size, vocab.tokens_per_query)
     with pytest.raises(ValueError, match="backbone_grid: false"):
         grid.summary_image_weight()
-    assert Planner(grid, vocab, text_encoder=HashingEncoder())._text_features("go").summary_in is None
+    features = Planner(grid, vocab, text_encoder=HashingEncoder())._text_features("go")
+    assert features.summary_in is None and len(features.image["convs"]) == 3
 
 
 def test_colour_match_map_over_channel_planes_equals_the_per_pixel_formula():

@@ -251,17 +251,24 @@ class ImageEncoder(nn.Module):
         self.out = nn.Conv2d(chans[-1], hidden, 1)
         self.pos = nn.Parameter(torch.zeros(side * side, hidden))
 
-    def conditioning(self, text: torch.Tensor | None) -> dict:
+    def conditioning(self, text: torch.Tensor | None, fold: bool = False) -> dict:
         """What the encoder takes from the instruction alone: the FiLM scales and shifts of each
         conv stage ("film": the factor 1 + scale, the shift) and the named colour ("colour").
         Separate from `forward` so that a planner computes it once per instruction, not once
-        per query (`VLAModel.text_features`)."""
+        per query (`VLAModel.text_features`). With `fold` (one instruction, weights that no
+        longer change) also "convs": each conv's weight and bias with its FiLM folded in (the
+        conv is linear, FiLM a per-channel affine map after it), which `pooled` then runs in
+        place of conv + FiLM: the same map to float rounding, two fewer passes per stage."""
         out: dict = {}
         if self.film is not None:
             if text is None:
                 raise ValueError("this image encoder is FiLM-conditioned: pass the instruction embedding")
             film = [lin(text)[:, :, None, None].chunk(2, dim=1) for lin in self.film]
             out["film"] = [(1.0 + scale, shift) for scale, shift in film]
+            if fold:
+                if text.shape[0] != 1:
+                    raise ValueError(f"folding FiLM into the convs needs one instruction, got {text.shape[0]}")
+                out["convs"] = [_film_folded(conv, *film) for conv, film in zip(self.convs, out["film"], strict=True)]
         if self.colour_match:
             if text is None:
                 raise ValueError("this image encoder matches the named colour: pass the instruction embedding")
@@ -295,12 +302,23 @@ class ImageEncoder(nn.Module):
         if self.channels_last:
             x = x.contiguous(memory_format=torch.channels_last)
         for k, conv in enumerate(self.convs):
-            x = conv(x)
-            if self.film is not None:
-                factor, shift = cond["film"][k]
-                x = x * factor + shift
+            if "convs" in cond:  # FiLM folded in (see conditioning)
+                x = nn.functional.conv2d(x, *cond["convs"][k], conv.stride, conv.padding)
+            else:
+                x = conv(x)
+                if self.film is not None:
+                    factor, shift = cond["film"][k]
+                    x = x * factor + shift
             x = nn.functional.gelu(x)
         return self.pool(x)
+
+
+def _film_folded(conv: nn.Conv2d, factor: torch.Tensor, shift: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(weight, bias) of `conv` followed by x * factor + shift, factor and shift [1, C, 1, 1];
+    the weight in the conv weight's memory layout (channels-last where the planner set it)."""
+    weight = conv.weight.clone(memory_format=torch.preserve_format)
+    weight.mul_(factor.view(-1, 1, 1, 1))
+    return weight, conv.bias * factor.view(-1) + shift.view(-1)
 
 
 @dataclass
@@ -314,8 +332,18 @@ class TextFeatures:
     token: torch.Tensor
     image: dict
     # the image summary's first layer folded for frozen weights (`VLAModel.text_features` with
-    # `summary_image_weight`): (weight on the pooled conv map, bias holding this instruction's share)
+    # `frozen`): (weight on the pooled conv map, bias holding this instruction's share)
     summary_in: tuple[torch.Tensor, torch.Tensor] | None = None
+
+
+@dataclass
+class FrozenWeights:
+    """What `VLAModel.frozen_weights` computes once from weights that no longer change, for
+    `VLAModel.text_features` to fold the prefix's linear steps per instruction (a planner's
+    inference): the image summary's first layer composed with the image encoder's 1x1 output
+    conv (None where the backbone reads the image tokens themselves)."""
+
+    summary_image_weight: torch.Tensor | None
 
 
 class VLAModel(nn.Module):
@@ -376,19 +404,27 @@ class VLAModel(nn.Module):
         if cfg.stop_head:  # class k < N: the episode ends at the chunk's step k; class N: not in this chunk
             self.stop_head = nn.Linear(h, commands_per_query + 1)
 
-    def text_features(self, text_emb: torch.Tensor, summary_image_weight: torch.Tensor | None = None) -> TextFeatures:
-        """The prefix's instruction-only part (see `TextFeatures`). With `summary_image_weight`
-        (this model's `summary_image_weight()`, for weights that no longer change) also the
-        instruction's share of the image summary's first layer, which `prefix` then computes
-        from the pooled conv map directly: the same prefix to float rounding."""
-        features = TextFeatures(text_emb, self.text_proj(text_emb), self.image.conditioning(text_emb))
-        if summary_image_weight is not None:
+    def text_features(self, text_emb: torch.Tensor, frozen: FrozenWeights | None = None) -> TextFeatures:
+        """The prefix's instruction-only part (see `TextFeatures`). With `frozen` (this model's
+        `frozen_weights()`; one instruction, weights that no longer change) its linear steps
+        are folded: FiLM into the image encoder's convs (`ImageEncoder.conditioning`) and the
+        instruction's share of the image summary's first layer into a bias, which `prefix`
+        then computes from the pooled conv map directly: the same prefix to float rounding."""
+        features = TextFeatures(
+            text_emb, self.text_proj(text_emb), self.image.conditioning(text_emb, fold=frozen is not None)
+        )
+        if frozen is not None and frozen.summary_image_weight is not None:
             first, grid_weight = self.summary[0], self._summary_grid_weight()
             constant_tokens = self.image.pos + self.image.out.bias  # what every image token adds
             bias = first.bias + (grid_weight * constant_tokens).sum((1, 2))
             text_weight = first.weight[:, grid_weight.shape[1] * grid_weight.shape[2] :]
-            features.summary_in = (summary_image_weight, bias + text_emb @ text_weight.t())
+            features.summary_in = (frozen.summary_image_weight, bias + text_emb @ text_weight.t())
         return features
+
+    @torch.no_grad()
+    def frozen_weights(self) -> FrozenWeights:
+        """A snapshot of what `text_features` folds with, from the current weights."""
+        return FrozenWeights(self.summary_image_weight() if self.folds_summary else None)
 
     def _summary_grid_weight(self) -> torch.Tensor:
         """The image summary's first layer's weight on the image tokens, [out, token, channel]."""
@@ -406,7 +442,7 @@ class VLAModel(nn.Module):
         composed with the image encoder's 1x1 output conv (both linear), so that an inference
         prefix goes from the pooled conv map to the summary in one product of half the weights
         (2 MB instead of 4 at the shipped size) and skips the conv. A snapshot of the current
-        weights (pass it to `text_features`); only where the backbone reads no image token."""
+        weights (`frozen_weights`); only where the backbone reads no image token."""
         if not self.folds_summary:
             raise ValueError("summary_image_weight needs image_summary: true and backbone_grid: false")
         conv = self.image.out.weight[:, :, 0, 0]  # [channel, C]

@@ -24,13 +24,15 @@ from locomotion.config import ConfigError, from_dict
 from locomotion.constants import CONTROL_HZ
 from locomotion.io import load_checked
 from vla.actions import make_vocab
-from vla.model import VARIANTS, TextFeatures, VLAConfig, VLAModel
+from vla.model import VARIANTS, FrozenWeights, TextFeatures, VLAConfig, VLAModel
 from vla.text import make_text_encoder
 
 VLA_FORMAT = "quart-vla-v1"
 ASSETS = Path(__file__).parent / "assets"
 TERMINATE = IDX["terminate"]
-TEXT_CACHE_SIZE = 4096  # instructions whose text features a planner keeps (then it starts afresh)
+# instructions whose text features a planner keeps (then it starts afresh); each holds its
+# FiLM-folded conv weights, about 0.4 MB at the shipped size
+TEXT_CACHE_SIZE = 256
 
 
 class PlannerError(RuntimeError):
@@ -99,7 +101,7 @@ class Planner:
         self.trained_fingerprint: str | None = None  # the tokens it was trained on (from its file)
         self.tokenizer_file: Path | None = None  # the tokenizer it decodes with, if not the shipped one
         self._text_cache: dict[str, TextFeatures] = {}
-        self._summary_image_weight: torch.Tensor | None = None
+        self._frozen: FrozenWeights | None = None
         self.weights_changed()
 
     def weights_changed(self) -> None:
@@ -107,9 +109,8 @@ class Planner:
         text features, the folded image-summary weight) and compute it afresh: call it after
         changing the weights of a model a planner wraps (it assumes them frozen once loaded)."""
         self._text_cache.clear()
-        if self.model.folds_summary:
-            with torch.inference_mode():
-                self._summary_image_weight = self.model.summary_image_weight()
+        with torch.inference_mode():
+            self._frozen = self.model.frozen_weights()
 
     def reset(self, task=None) -> None:
         pass
@@ -165,15 +166,15 @@ class Planner:
     def _text_features(self, instruction: str) -> TextFeatures:
         """The instruction's share of the prefix, computed once per instruction string (it is
         constant over an episode) and reused: the same values as computing it every query
-        (with the image summary's first layer folded, `VLAModel.text_features`: to float
-        rounding). The weights are frozen once loaded; a planner whose model is trained further
+        (with FiLM and the image summary's first layer folded, `VLAModel.text_features`: to
+        float rounding). The weights are frozen once loaded; a planner whose model is trained further
         needs `weights_changed()`."""
         features = self._text_cache.get(instruction)
         if features is None:
             if len(self._text_cache) >= TEXT_CACHE_SIZE:
                 self._text_cache.clear()
             embedding = self.text.encode([instruction]).to(self.device)
-            features = self.model.text_features(embedding, self._summary_image_weight)
+            features = self.model.text_features(embedding, self._frozen)
             self._text_cache[instruction] = features
         return features
 
