@@ -2,7 +2,9 @@
 
 Backbone: a small decoder-only Llama built from a `transformers` config (no download),
 with its KV cache, so a pretrained LLM/VLM can take its place on a bigger machine; its linear
-layers compute the prefill's few rows as W @ x^T on a CPU (`FewRowLinear`: equal up to rounding). The
+layers compute the prefill's few rows as W @ x^T on a CPU (`FewRowLinear`: equal up to rounding),
+and a planner folds the prefix's linear steps per instruction (`FrozenWeights`: FiLM into the
+image convs, the image summary's first layer into the 1x1 output conv; equal up to rounding). The
 prefix is [instruction token, proprio token, image tokens (unless `backbone_grid` is off),
 image-summary token (with `image_summary`)], then BOS and the answer's action tokens; with
 `fused_prefix` the prefix is one vector added to the BOS row, so the prefill is one row.
