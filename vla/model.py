@@ -270,7 +270,7 @@ class ImageEncoder(nn.Module):
             if fold:
                 if text.shape[0] != 1:
                     raise ValueError(f"folding FiLM into the convs needs one instruction, got {text.shape[0]}")
-                out["convs"] = [_film_folded(conv, *film) for conv, film in zip(self.convs, out["film"], strict=True)]
+                out["convs"] = [_film_folded(conv, *pair) for conv, pair in zip(self.convs, out["film"], strict=True)]
         if self.colour_match:
             if text is None:
                 raise ValueError("this image encoder matches the named colour: pass the instruction embedding")
