@@ -15,7 +15,9 @@ worktree stays for the next comparison: `git worktree remove <out>/tree_<commit>
 run's JSON is kept under `--out` (written whole or not at all); a run whose file exists is
 not repeated, so an interrupted comparison resumes. Prints, per tree: the speed-ups sorted,
 their median, how many reach 25, and the median answer, prefill and per-token milliseconds of
-both planners; `--json` prints that summary as JSON.
+both planners, then pair by pair the other tree's figures minus the base's ("paired": the
+median and mean speed-up difference, in how many pairs the other tree's is higher, the median
+answer and prefill differences); `--json` prints that summary as JSON.
 """
 
 from __future__ import annotations
@@ -96,6 +98,31 @@ def summarize(runs: list[dict]) -> dict:
     return out
 
 
+def paired(base: list[dict], other: list[dict]) -> dict:
+    """Pair by pair (the two runs of a pair are back to back, so they share the machine's state):
+    the other tree's speed-up and answer times minus the base's, their median and mean, and in
+    how many pairs the other tree's speed-up is the higher. Per-run noise moves a tree's median by
+    more than many changes do (BENCHMARKS.md, "The image summary folded"); the paired
+    differences resolve them sooner."""
+    if len(base) != len(other):
+        raise ValueError(f"paired runs need as many of each tree, got {len(base)} and {len(other)}")
+
+    def differences(variant: str, key: str) -> np.ndarray:
+        return np.array([o[variant][key] - b[variant][key] for b, o in zip(base, other, strict=True)])
+
+    speedup = differences("quart-online-10", "speedup_vs_quart")
+    out = {
+        "pairs": len(base),
+        "speedup_difference_median": float(np.median(speedup)),
+        "speedup_difference_mean": float(np.mean(speedup)),
+        "pairs_other_higher": int((speedup > 0).sum()),
+    }
+    for variant in ("quart", "quart-online-10"):
+        for key in ("latency_ms", "prefill_ms"):
+            out[f"{variant}_{key}_difference_median"] = float(np.median(differences(variant, key)))
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--base", required=True, help="git revision to compare against")
@@ -121,9 +148,11 @@ def main() -> None:
         runs[side].append(result)
         print(f"pair {i} {side}: speed-up {result['quart-online-10']['speedup_vs_quart']:.2f}", file=sys.stderr)
     summary = {side: {"tree": str(trees[side]), **summarize(rs)} for side, rs in runs.items()}
+    summary["paired"] = paired(runs["base"], runs["other"])
     if args.json:
         print(json.dumps(summary, indent=1))
         return
+    pairs = summary.pop("paired")
     for side, s in summary.items():
         print(
             f"{side:5s} {s['tree']}\n  speed-ups {', '.join(f'{x:.2f}' for x in s['speedups'])}\n"
@@ -132,6 +161,12 @@ def main() -> None:
             f"{s['quart_per_token_ms']:.2f}), quart-online-10 {s['quart-online-10_latency_ms']:.1f} ms "
             f"(prefill {s['quart-online-10_prefill_ms']:.2f}, per token {s['quart-online-10_per_token_ms']:.2f})"
         )
+    print(
+        f"paired (other - base, {pairs['pairs']} pairs): speed-up {pairs['speedup_difference_median']:+.2f} "
+        f"in the median ({pairs['speedup_difference_mean']:+.2f} mean), higher in {pairs['pairs_other_higher']}; "
+        f"answers quart {pairs['quart_latency_ms_difference_median']:+.2f} ms, "
+        f"quart-online-10 {pairs['quart-online-10_latency_ms_difference_median']:+.2f} ms"
+    )
 
 
 if __name__ == "__main__":

@@ -632,8 +632,8 @@ def test_first_frame_probe_script_runs(capsys, load_script):
 
 
 def test_bench_ab_alternates_the_trees_and_summarises_each(load_script, tmp_path):
-    """scripts/bench_ab.py runs the two trees A-B, B-A, ... and summarises each tree's runs; an
-    unknown base revision is a clear error before any bench runs."""
+    """scripts/bench_ab.py runs the two trees A-B, B-A, ... and summarises each tree's runs and
+    the pairs' differences; an unknown base revision is a clear error before any bench runs."""
     ab = load_script("bench_ab")
     assert ab.run_order(3) == [(0, "base"), (0, "other"), (1, "other"), (1, "base"), (2, "base"), (2, "other")]
 
@@ -647,6 +647,14 @@ def test_bench_ab_alternates_the_trees_and_summarises_each(load_script, tmp_path
     s = ab.summarize([run(24.0, 40.0), run(25.5, 44.0), run(25.0, 42.0)])
     assert s["speedups"] == [24.0, 25.0, 25.5] and s["speedup_median"] == 25.0 and s["runs_at_target"] == 2
     assert s["quart_latency_ms"] == 42.0 and s["runs"] == 3
+    pairs = ab.paired(
+        [run(24.0, 40.0), run(25.5, 44.0), run(25.0, 42.0)], [run(24.5, 40.0), run(25.0, 43.0), run(26.0, 42.0)]
+    )
+    assert pairs["pairs"] == 3 and pairs["pairs_other_higher"] == 2
+    assert pairs["speedup_difference_median"] == 0.5 and pairs["speedup_difference_mean"] == pytest.approx(1 / 3)
+    assert pairs["quart_latency_ms_difference_median"] == 0.0 and pairs["quart_prefill_ms_difference_median"] == 0.0
+    with pytest.raises(ValueError, match="as many"):
+        ab.paired([run(24.0, 40.0)], [])
     with pytest.raises(SystemExit, match="not a commit"):
         ab.base_tree("no-such-revision-xyz", Path("/nonexistent"))
     kept = tmp_path / "base_0.json"  # a run already on disk is read back, not repeated (resume)
