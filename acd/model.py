@@ -70,13 +70,14 @@ def _conv_stack(c_in: int, hidden: int, c_out: int, layers: int, kernel: int) ->
 
 
 def _conv_as_product(h: torch.Tensor, conv: nn.Conv1d) -> torch.Tensor:
-    """[B, C, N] -> [B, O, N]: `conv` after `_conv_stack`'s length-preserving zero padding, as
-    one product W [O, C k] @ windows [C k, B N]. The same values to float rounding; why: on the
-    planner's every answer the CPU runs these few-column convolutions (10 steps) slower through
-    the convolution kernels than as this product (BENCHMARKS.md, "The image summary folded")."""
-    b, _, n = h.shape
-    k = conv.kernel_size[0]
-    windows = F.pad(h, ((k - 1) // 2, k // 2)).unfold(2, k, 1)  # [B, C, N, k]
+    """[B, C, L] -> [B, O, L - k + 1]: `conv` (stride 1, no padding of its own, as in
+    `_conv_stack`) as one product W [O, C k] @ windows [C k, B N]. The same values to float
+    rounding; why: on the planner's every answer the CPU runs these few-column convolutions (10
+    steps) slower through the convolution kernels than as this product (BENCHMARKS.md, "The
+    image summary folded")."""
+    b = h.shape[0]
+    windows = h.unfold(2, conv.kernel_size[0], 1)  # [B, C, N, k]
+    n = windows.shape[2]
     columns = windows.permute(1, 3, 0, 2).reshape(-1, b * n)  # [C k, B N], row c k + j
     out = torch.mm(conv.weight.view(conv.out_channels, -1), columns)
     if conv.bias is not None:
@@ -190,10 +191,7 @@ class ACDModel(nn.Module):
         each later convolution as one matrix product (`_conv_as_product`)."""
         h = h.view(h.shape[0], -1, self.cfg.chunk_len)
         for layer in islice(self.decoder, 2, None):
-            if isinstance(layer, nn.Conv1d):
-                h = _conv_as_product(h, layer)
-            elif not isinstance(layer, nn.ConstantPad1d):  # the padding is _conv_as_product's
-                h = layer(h)
+            h = _conv_as_product(h, layer) if isinstance(layer, nn.Conv1d) else layer(h)
         return h.transpose(1, 2)
 
     @torch.no_grad()

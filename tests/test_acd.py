@@ -88,7 +88,7 @@ def test_decoder_convolutions_as_products_equal_the_padded_layers():
         for batch in (1, 3):
             h = torch.randn(batch, 6, 10)
             for pad, conv in ((stack[0], stack[1]), (stack[3], stack[4])):
-                torch.testing.assert_close(_conv_as_product(h, conv), conv(pad(h)))
+                torch.testing.assert_close(_conv_as_product(pad(h), conv), conv(pad(h)))
                 h = torch.randn(batch, conv.out_channels, 10)
 
 
