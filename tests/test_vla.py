@@ -2,6 +2,8 @@ import json
 import os
 import subprocess
 import sys
+import time
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +16,7 @@ from locomotion.config import load_config
 from locomotion.policy import SHIPPED_WALKER
 from tests.test_dataset import fake_episode
 from vla.actions import ACDVocab, BinVocab
-from vla.model import FEW_ROWS, FewRowLinear, VLAConfig, VLAModel
+from vla.model import FEW_ROWS, FewRowLinear, InferenceKernels, VLAConfig, VLAModel
 from vla.planner import Planner, PlannerError, load_planner, save_planner
 from vla.text import ColourPriorEncoder, HashingEncoder
 
@@ -1062,6 +1064,62 @@ def test_few_row_linear_equals_linear_and_keeps_training_on_its_path(bias):
     assert kinds == {FewRowLinear}
 
 
+def test_inference_kernels_give_the_same_answers_and_tuning_keeps_the_quickest(monkeypatch):
+    """Each `InferenceKernels` choice answers the same (token ids equal, commands to float
+    rounding) and runs what it names: the 4-row prefill through torch.mm only with
+    few_rows_transposed, the image convolutions with oneDNN off only without onednn_convs (and
+    the global flag restored after). `tune_kernels` keeps the choice whose answers are quickest."""
+    cfg = VLAConfig(
+        **{**TINY, "text_encoder": "minilm+colour", "text_dim": 388},
+        film=True,
+        colour_match=True,
+        image_summary=True,
+        backbone_grid=False,
+    )
+    torch.manual_seed(6)
+    model = build_model(cfg)
+    planner = Planner(model, BinVocab(), text_encoder=ColourPriorEncoder(base=HashingEncoder()))
+    assert model.kernels == InferenceKernels()  # the defaults until chosen
+    rng = np.random.default_rng(6)
+    queries = [(rng.integers(0, 256, (64, 64, 3), dtype=np.uint8), rng.normal(size=23)) for _ in range(4)]
+    choices = [InferenceKernels(rows, convs) for rows in (True, False) for convs in (True, False)]
+    orig_mm, orig_conv = torch.mm, torch.nn.functional.conv2d
+    answers = {}
+    for kernels in choices:
+        model.use_kernels(kernels)
+        assert model.kernels == kernels
+        products, onednn_during_convs = [], []
+        monkeypatch.setattr(torch, "mm", lambda *a, seen=products: seen.append(a[0].shape) or orig_mm(*a))
+        monkeypatch.setattr(
+            torch.nn.functional,
+            "conv2d",
+            lambda *a, seen=onednn_during_convs: seen.append(torch.backends.mkldnn.enabled) or orig_conv(*a),
+        )
+        answers[kernels] = [planner.act_raw(image, "go to the red ball", prop) for image, prop in queries]
+        monkeypatch.undo()
+        assert bool(products) == kernels.few_rows_transposed
+        assert set(onednn_during_convs) == {kernels.onednn_convs} and torch.backends.mkldnn.enabled
+    for kernels in choices[1:]:
+        for (commands, info), (first, first_info) in zip(answers[kernels], answers[choices[0]], strict=True):
+            assert info["token_ids"] == first_info["token_ids"]
+            np.testing.assert_allclose(commands, first, rtol=1e-5, atol=1e-5)
+
+    quickest = InferenceKernels(few_rows_transposed=False, onednn_convs=True)
+    act_raw = planner.act_raw
+
+    def slow_unless_quickest(*args):
+        if model.kernels != quickest:
+            time.sleep(0.003)
+        return act_raw(*args)
+
+    monkeypatch.setattr(planner, "act_raw", slow_unless_quickest)
+    tuning = planner.tune_kernels(rounds=2, answers=2)
+    assert model.kernels == quickest and tuning["kernels"] == asdict(quickest)
+    medians = tuning["median_ms"]
+    others = [m for label, m in medians.items() if label != "few_rows_linear+onednn_convs"]
+    assert len(others) == 3 and all(medians["few_rows_linear+onednn_convs"] + 2.0 < m for m in others)
+
+
 def test_fused_prefix_is_one_row_that_carries_image_instruction_and_proprio():
     """With fused_prefix the backbone's first call reads one row (the prefix summed into BOS),
     and the answer's logits still depend on the image, the instruction and the proprio."""
@@ -1251,6 +1309,13 @@ def test_bench_times_the_shipped_planners_and_the_speedup_per_block(capsys):
     blocks = ours["speedup_vs_quart_per_block"]
     assert blocks["blocks"] == 2 and blocks["p25"] <= blocks["median"] <= blocks["p75"]
     assert quart["speedup_vs_quart_per_block"]["median"] == 1.0
+    for variant in (quart, ours):  # each planner timed on the CPU kernels its own answers chose
+        assert (
+            set(variant["kernels"]) == {"few_rows_transposed", "onednn_convs"} and len(variant["kernel_tuning_ms"]) == 4
+        )
+        chosen = "few_rows_" + ("transposed" if variant["kernels"]["few_rows_transposed"] else "linear")
+        chosen += "+" + ("onednn" if variant["kernels"]["onednn_convs"] else "native") + "_convs"
+        assert variant["kernel_tuning_ms"][chosen] == min(variant["kernel_tuning_ms"].values())
     machine = out["machine"]  # the machine's state the timings were taken in
     assert machine["python_loop_ns"] > 0 and machine["torch_small_op_us"] > 0 and machine["matmul_512_gflops"] > 0
     assert machine["processor"] and isinstance(machine["cpu_fast_bf16"], bool)

@@ -1,6 +1,6 @@
 """Planner latency benchmark: every variant, same backbone, same machine, one run.
 
-    python -m vla.bench [--queries 50] [--threads 2] [--untrained] [--json]
+    python -m vla.bench [--queries 50] [--threads 2] [--untrained] [--no-tune-kernels] [--json]
     python -m vla.bench --variants quart,runs/vla_quart-online-10_dart/export.pt --json   # a trained file
 
 Per variant: `params`, `tokens_per_query`, `commands_per_query`, `latency_ms` (median
@@ -24,6 +24,9 @@ microseconds, a 512x512 float32 matrix product in GFLOPS), the CPU's model name 
 has fast bf16. The speed-up depends on the
 per-call overhead of the planners' many small ops against the fixed costs of an answer, and so
 on the machine's state (BENCHMARKS.md): the probes say which state a result was measured in.
+Each planner first picks its CPU kernels by timing whole answers (`Planner.tune_kernels`; the
+choice and its medians are `kernels` and `kernel_tuning_ms`); `--no-tune-kernels` keeps the
+defaults (`vla.model.InferenceKernels`).
 `--untrained` times freshly initialised models of the shipped configs (latency does not
 depend on the weights) when no trained planners exist yet.
 
@@ -43,6 +46,7 @@ import argparse
 import json
 import platform
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -239,6 +243,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--queries", type=int, default=50)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--untrained", action="store_true")
+    parser.add_argument(
+        "--no-tune-kernels", action="store_true", help="keep the default CPU kernels (no Planner.tune_kernels)"
+    )
     parser.add_argument("--variants", default=",".join(VARIANTS), help="variant names or planner .pt files")
     parser.add_argument("--data", default="data/quard", help="dataset for the validation MAE (skipped if absent)")
     parser.add_argument("--val-samples", type=int, default=2048)
@@ -251,9 +258,12 @@ def main(argv: list[str] | None = None) -> None:
     machine = machine_state()
     out = {}
     planners = {v: make(v, args.untrained) for v in args.variants.split(",")}
+    tuning = {v: None if args.no_tune_kernels else planner.tune_kernels() for v, planner in planners.items()}
     timings = time_queries(planners, args.queries, rng)
     for v, planner in planners.items():
         out[v] = bench_variant(planner, timings[v])
+        out[v]["kernels"] = asdict(planner.model.kernels)
+        out[v]["kernel_tuning_ms"] = tuning[v]["median_ms"] if tuning[v] else None
         if out[v]["trained"] and (Path(args.data) / "manifest.jsonl").exists():
             out[v].update(validation_scores(planner, args.data, args.val_samples))
         if out[v]["trained"] and args.turn_seeds > 0:

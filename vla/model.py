@@ -2,9 +2,11 @@
 
 Backbone: a small decoder-only Llama built from a `transformers` config (no download),
 with its KV cache, so a pretrained LLM/VLM can take its place on a bigger machine; its linear
-layers compute the prefill's few rows as W @ x^T on a CPU (`FewRowLinear`: equal up to rounding),
-and a planner folds the prefix's linear steps per instruction (`FrozenWeights`: FiLM into the
-image convs, the image summary's first layer into the 1x1 output conv; equal up to rounding). The
+layers can compute the prefill's few rows as W @ x^T on a CPU (`FewRowLinear`: equal up to
+rounding; `InferenceKernels` says whether, and which convolution kernels the image encoder
+runs), and a planner folds the prefix's linear steps per instruction (`FrozenWeights`: FiLM
+into the image convs, the image summary's first layer into the 1x1 output conv; equal up to
+rounding). The
 prefix is [instruction token, proprio token, image tokens (unless `backbone_grid` is off),
 image-summary token (with `image_summary`)], then BOS and the answer's action tokens; with
 `fused_prefix` the prefix is one vector added to the BOS row, so the prefill is one row.
@@ -16,6 +18,8 @@ Both vocabularies (`vla.actions`) run on the very same backbone and prefix.
 from __future__ import annotations
 
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass
 
 import torch
@@ -32,19 +36,48 @@ VELOCITY_DIMS = 4  # proprio = [base velocity (3), yaw rate, roll, pitch, height
 FEW_ROWS = 16  # FewRowLinear's path: inference calls of 2..FEW_ROWS rows on the CPU
 
 
-class FewRowLinear(nn.Linear):
-    """nn.Linear whose few-row inference calls on the CPU compute W @ x^T instead of x @ W^T.
+@dataclass(frozen=True)
+class InferenceKernels:
+    """Which CPU kernels a planner's inference runs where the quicker one depends on the CPU:
+    the prefill's few-row products as W @ x^T (`few_rows_transposed`: 2-3x quicker than
+    nn.Linear's x @ W^T on an AMD EPYC, about 3x slower on an Intel Xeon with AMX) and the image
+    encoder's convolutions through oneDNN (`onednn_convs`) or PyTorch's own im2col + GEMM
+    (on that Xeon oneDNN's convolutions also slow the decode steps that follow them). The same
+    weights and answers to float rounding; `vla.planner.Planner.tune_kernels` picks by timing
+    whole answers on the machine (BENCHMARKS.md, "Kernels chosen by measurement"). Training,
+    batches and GPU runs are unaffected."""
 
-    Why: the prefill of one query is a handful of rows (4 for the shipped planners), and the
-    CPU BLAS runs a GEMM with 2-16 rows and a 256-768 inner size 2-3x slower as x @ W^T than
-    as W @ x^T at two threads (BENCHMARKS.md, "The prefill's few-row products"); one row is a
-    GEMV either way and keeps nn.Linear's path, as do training (grad on) and batches. The
-    same weights and state-dict keys; answers equal to float rounding. Measured there too: the
-    one-row decode steps after this prefill ran 0.03-0.13 ms slower each, not explained."""
+    few_rows_transposed: bool = True
+    onednn_convs: bool = True
+
+
+@contextmanager
+def _onednn(enabled: bool) -> Iterator[None]:
+    """PyTorch's oneDNN (mkldnn) kernels on or off inside the block, restored after it."""
+    before = torch.backends.mkldnn.enabled
+    torch.backends.mkldnn.enabled = enabled
+    try:
+        yield
+    finally:
+        torch.backends.mkldnn.enabled = before
+
+
+class FewRowLinear(nn.Linear):
+    """nn.Linear whose few-row inference calls on the CPU compute W @ x^T instead of x @ W^T
+    (while `transposed_few_rows`, `InferenceKernels.few_rows_transposed`).
+
+    Why: the prefill of one query is a handful of rows (4 for the shipped planners), and on
+    some CPUs the BLAS runs a GEMM with 2-16 rows and a 256-768 inner size 2-3x slower as
+    x @ W^T than as W @ x^T at two threads (BENCHMARKS.md, "The prefill's few-row products");
+    on others the reverse ("Kernels chosen by measurement"). One row is a GEMV either way and
+    keeps nn.Linear's path, as do training (grad on) and batches. The same weights and
+    state-dict keys; answers equal to float rounding."""
+
+    transposed_few_rows = True  # the class default; `VLAModel.use_kernels` sets it per layer
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         # the one-row decode step comes first and pays one comparison (it runs 11 times a quart answer)
-        if x.numel() == self.in_features:
+        if x.numel() == self.in_features or not self.transposed_few_rows:
             return nn.functional.linear(x, self.weight, self.bias)
         rows = x.numel() // self.in_features
         if rows <= FEW_ROWS and x.device.type == "cpu" and not torch.is_grad_enabled():
@@ -252,6 +285,7 @@ class ImageEncoder(nn.Module):
         self.pool = nn.AdaptiveMaxPool2d(side) if pool == "max" else nn.AdaptiveAvgPool2d(side)
         self.out = nn.Conv2d(chans[-1], hidden, 1)
         self.pos = nn.Parameter(torch.zeros(side * side, hidden))
+        self.onednn_convs = True  # InferenceKernels.onednn_convs: False runs the convs without oneDNN (CPU inference)
 
     def conditioning(self, text: torch.Tensor | None, fold: bool = False) -> dict:
         """What the encoder takes from the instruction alone: the FiLM scales and shifts of each
@@ -303,15 +337,17 @@ class ImageEncoder(nn.Module):
             x = torch.cat([x, 2.0 * match[:, None] - 1.0], dim=1)
         if self.channels_last:
             x = x.contiguous(memory_format=torch.channels_last)
-        for k, conv in enumerate(self.convs):
-            if "convs" in cond:  # FiLM folded in (see conditioning)
-                x = nn.functional.conv2d(x, *cond["convs"][k], conv.stride, conv.padding)
-            else:
-                x = conv(x)
-                if self.film is not None:
-                    factor, shift = cond["film"][k]
-                    x = x * factor + shift
-            x = nn.functional.gelu(x)
+        native = not self.onednn_convs and x.device.type == "cpu" and not torch.is_grad_enabled()
+        with _onednn(False) if native else nullcontext():
+            for k, conv in enumerate(self.convs):
+                if "convs" in cond:  # FiLM folded in (see conditioning)
+                    x = nn.functional.conv2d(x, *cond["convs"][k], conv.stride, conv.padding)
+                else:
+                    x = conv(x)
+                    if self.film is not None:
+                        factor, shift = cond["film"][k]
+                        x = x * factor + shift
+                x = nn.functional.gelu(x)
         return self.pool(x)
 
 
@@ -405,6 +441,19 @@ class VLAModel(nn.Module):
         self.head = nn.Linear(h, vocab_size)
         if cfg.stop_head:  # class k < N: the episode ends at the chunk's step k; class N: not in this chunk
             self.stop_head = nn.Linear(h, commands_per_query + 1)
+
+    @property
+    def kernels(self) -> InferenceKernels:
+        """The CPU inference kernels in use (`use_kernels`)."""
+        linear = next(m for m in self.backbone.modules() if isinstance(m, FewRowLinear))
+        return InferenceKernels(linear.transposed_few_rows, self.image.onednn_convs)
+
+    def use_kernels(self, kernels: InferenceKernels) -> None:
+        """Run inference on these CPU kernels (see `InferenceKernels`); the weights stay as they are."""
+        for module in self.backbone.modules():
+            if isinstance(module, FewRowLinear):
+                module.transposed_few_rows = kernels.few_rows_transposed
+        self.image.onednn_convs = kernels.onednn_convs
 
     def text_features(self, text_emb: torch.Tensor, frozen: FrozenWeights | None = None) -> TextFeatures:
         """The prefix's instruction-only part (see `TextFeatures`). With `frozen` (this model's

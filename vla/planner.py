@@ -5,11 +5,13 @@ commands, info = planner.act_raw(image, instruction, proprio)   # [N, 12] physic
 commands, info = planner.act_raw(image, instruction, proprio, previous_image=earlier)
     # a planner with `previous_frame_steps` > 0 also reads the frame that many steps earlier
 info["tokens"], info["wall_time_s"], info["prefill_s"], info["decode_s"]
+planner.tune_kernels()   # optional: the CPU kernels that answer quickest on this machine
 """
 
 from __future__ import annotations
 
 import hashlib
+import itertools
 import math
 import time
 from dataclasses import asdict
@@ -24,7 +26,7 @@ from locomotion.config import ConfigError, from_dict
 from locomotion.constants import CONTROL_HZ
 from locomotion.io import load_checked
 from vla.actions import make_vocab
-from vla.model import VARIANTS, FrozenWeights, TextFeatures, VLAConfig, VLAModel
+from vla.model import VARIANTS, FrozenWeights, InferenceKernels, TextFeatures, VLAConfig, VLAModel
 from vla.text import make_text_encoder
 
 VLA_FORMAT = "quart-vla-v1"
@@ -114,6 +116,38 @@ class Planner:
 
     def reset(self, task=None) -> None:
         pass
+
+    @torch.inference_mode()
+    def tune_kernels(self, rounds: int = 8, answers: int = 5, seed: int = 0) -> dict:
+        """Time whole answers under each `InferenceKernels` choice and keep the quickest, as
+        `torch.backends.cudnn.benchmark` does for convolutions: which few-row product and which
+        convolution kernels are quicker differs between CPUs, and the convolutions' choice
+        also changes how fast the decode steps after them run, which timing a kernel alone
+        misses (BENCHMARKS.md, "Kernels chosen by measurement"). `rounds` rounds of `answers`
+        seeded random queries per choice, the choices alternating so that the machine's drift
+        hits each alike; the medians decide. The answers are the same to float rounding. On a
+        GPU nothing is chosen. Returns {"kernels": the choice, "median_ms": per choice}."""
+        if self.device.type != "cpu":
+            return {"kernels": asdict(self.model.kernels), "median_ms": {}}
+        rng = np.random.default_rng(seed)
+        size = self.model.cfg.image_size
+        image = rng.integers(0, 256, (size, size, 3), dtype=np.uint8)
+        proprio = rng.normal(size=self.model.cfg.proprio_dim).astype(np.float32)
+        instruction = "go to the red ball"
+        choices = [InferenceKernels(*flags) for flags in itertools.product((True, False), repeat=2)]
+        times: dict[InferenceKernels, list[float]] = {k: [] for k in choices}
+        for r in range(rounds + 1):
+            for kernels in choices:
+                self.model.use_kernels(kernels)
+                for _ in range(answers):
+                    t0 = time.perf_counter()
+                    self.act_raw(image, instruction, proprio)
+                    if r:  # round 0 warms each choice up
+                        times[kernels].append(time.perf_counter() - t0)
+        medians = {k: float(np.median(v)) * 1e3 for k, v in times.items()}
+        best = min(medians, key=medians.get)
+        self.model.use_kernels(best)
+        return {"kernels": asdict(best), "median_ms": {_kernels_label(k): m for k, m in medians.items()}}
 
     def describe(self) -> dict:
         """Which planner this is, for a results file: variant, answer shape, the file and its
@@ -223,6 +257,11 @@ class Planner:
 
     def act(self, obs: dict[str, Any], task=None) -> tuple[np.ndarray, dict]:
         return self.act_raw(obs["image"], obs["instruction"], obs["proprio"], obs.get("previous_image"))
+
+
+def _kernels_label(kernels: InferenceKernels) -> str:
+    rows = "few_rows_transposed" if kernels.few_rows_transposed else "few_rows_linear"
+    return f"{rows}+{'onednn' if kernels.onednn_convs else 'native'}_convs"
 
 
 # files written before the image encoder became FiLM-able named its layers net.<i>
