@@ -23,6 +23,7 @@ ACD_FORMAT = "quart-acd-v1"
 ASSETS = Path(__file__).parent / "assets"
 _LOW = torch.tensor(cmds.COMMAND_LOW, dtype=torch.float32)
 _HIGH = torch.tensor(cmds.COMMAND_HIGH, dtype=torch.float32)
+_HALF_RANGE = (_HIGH - _LOW) * 0.5
 
 
 # the modules that decide a chunk's tokens; the decoder (`from_latent`, `decoder`) only reads them
@@ -76,8 +77,11 @@ class ACDTokenizer:
         return 2.0 * (chunks - low) / (high - low) - 1.0
 
     def denormalize(self, x: torch.Tensor) -> torch.Tensor:
-        low, high = _LOW.to(x.device), _HIGH.to(x.device)
-        return low + (x.clamp(-1.0, 1.0) + 1.0) * 0.5 * (high - low)
+        low, half_range = _LOW, _HALF_RANGE
+        if x.device.type != "cpu":
+            low, half_range = low.to(x.device), half_range.to(x.device)
+        # low + (x + 1) * (high - low) / 2 in place on the clamped copy: the same rounding step by step
+        return x.clamp(-1.0, 1.0).add_(1.0).mul_(half_range).add_(low)
 
     @torch.no_grad()
     def encode(self, chunks: torch.Tensor | np.ndarray) -> torch.Tensor:
@@ -106,8 +110,7 @@ class ACDTokenizer:
                 raise ValueError(
                     f"token ids must be in [0, {self.codebook_size}); got range [{int(t.min())}, {int(t.max())}]"
                 )
-        x = self.denormalize(self.model.decode_tokens(t.long(), self.first_stage()))
-        return torch.as_tensor(cmds.snap_discrete(x.cpu().numpy()), dtype=torch.float32, device=self.device)
+        return cmds.snap_discrete_tensor(self.denormalize(self.model.decode_tokens(t.long(), self.first_stage())))
 
     def first_stage(self) -> tuple[torch.Tensor, torch.Tensor] | None:
         """The decoder's tabulated first stage (`ACDModel.first_stage_table`), built once and kept;

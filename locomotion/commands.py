@@ -10,8 +10,10 @@ ball off the back. `theta1..3` are the WTW gait offsets (phase, offset, bound), 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
+import torch
 
 
 @dataclass(frozen=True)
@@ -92,6 +94,34 @@ def snap_discrete(command: np.ndarray) -> np.ndarray:
         values = np.array(COMMAND_DIMS[i].discrete)
         nearest = np.abs(out[..., i : i + 1] - values).argmin(axis=-1)
         out[..., i] = values[nearest]
+    return out
+
+
+@cache
+def _snap_tables(device: torch.device, dtype: torch.dtype) -> tuple[torch.Tensor, ...]:
+    """(discrete dims [D], midpoints between their sorted allowed values [D, V - 1] (+inf where a
+    dim has fewer values), flat index offsets [D]) on `device`; and the values, flat [D * V]."""
+    width = max(len(COMMAND_DIMS[i].discrete) for i in DISCRETE_DIMS)
+    values = torch.full((len(DISCRETE_DIMS), width), float("nan"), dtype=torch.float64)
+    mids = torch.full((len(DISCRETE_DIMS), width - 1), float("inf"), dtype=torch.float64)
+    for row, i in enumerate(DISCRETE_DIMS):
+        allowed = sorted(COMMAND_DIMS[i].discrete)
+        values[row, : len(allowed)] = torch.tensor(allowed, dtype=torch.float64)
+        mids[row, : len(allowed) - 1] = (values[row, 1 : len(allowed)] + values[row, : len(allowed) - 1]) / 2
+    dims = torch.tensor(DISCRETE_DIMS, device=device)
+    offsets = torch.arange(len(DISCRETE_DIMS), device=device) * width
+    return dims, mids.to(device, dtype), offsets, values.flatten().to(device, dtype)
+
+
+def snap_discrete_tensor(command: torch.Tensor) -> torch.Tensor:
+    """`snap_discrete` of a float tensor [..., 12], in a handful of tensor ops instead of a numpy
+    round trip (the planners decode every answer with it): the same values, each discrete dim at
+    its nearest allowed value, the lower one at a tie (as `argmin` picks)."""
+    dims, mids, offsets, values = _snap_tables(command.device, command.dtype)
+    x = command.index_select(-1, dims)
+    nearest = (x[..., None] > mids).sum(-1) + offsets  # mids below x = the index of the nearest value
+    out = command.clone()
+    out[..., dims] = values[nearest]
     return out
 
 

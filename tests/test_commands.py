@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+import torch
 
 from locomotion import commands as cmds
 
@@ -56,3 +57,20 @@ def test_normalisation_round_trip():
 def test_gait_names():
     for g in cmds.GAITS:
         assert cmds.gait_name(cmds.make_command(g)) == g
+
+
+def test_snap_discrete_tensor_is_snap_discrete_in_tensor_ops():
+    """The planners' decode snaps with tensor ops: the same values as the numpy `snap_discrete`,
+    at the midpoints between allowed values (the lower one wins, as argmin picks), out of range
+    and for NaN, with the continuous dims untouched."""
+    rng = np.random.default_rng(3)
+    x = rng.uniform(-0.5, 1.5, (64, 10, cmds.COMMAND_DIM)).astype(np.float32)
+    x[0, :, cmds.IDX["theta1"]] = 0.25  # the midpoint of (0, 0.5)
+    x[1, :, cmds.IDX["terminate"]] = 0.5  # the midpoint of (0, 1)
+    x[2, :, cmds.IDX["theta2"]] = np.nan
+    got = cmds.snap_discrete_tensor(torch.as_tensor(x))
+    assert got.dtype == torch.float32 and got.shape == x.shape
+    np.testing.assert_array_equal(got.numpy(), cmds.snap_discrete(x).astype(np.float32))
+    assert got[0, 0, cmds.IDX["theta1"]] == 0.0 and got[1, 0, cmds.IDX["terminate"]] == 0.0
+    continuous = [i for i in range(cmds.COMMAND_DIM) if i not in cmds.DISCRETE_DIMS]
+    np.testing.assert_array_equal(got.numpy()[..., continuous], x[..., continuous])

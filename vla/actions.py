@@ -88,7 +88,7 @@ class BinVocab(_Vocab):
         self.check(ids)
         bins = ids - torch.arange(cmds.COMMAND_DIM) * self.num_bins
         x = self._low + (bins.float() + 0.5) / self.num_bins * (self._high - self._low)
-        return torch.as_tensor(cmds.snap_discrete(x.numpy()), dtype=torch.float32)[:, None, :]
+        return cmds.snap_discrete_tensor(x)[:, None, :]
 
 
 class ACDVocab(_Vocab):
