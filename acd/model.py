@@ -18,7 +18,6 @@ so any decoder error below 1.0 snaps back exactly; the bench reports the exact-m
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cache
 from itertools import islice
 
 import torch
@@ -70,31 +69,20 @@ def _conv_stack(c_in: int, hidden: int, c_out: int, layers: int, kernel: int) ->
     return nn.Sequential(*mods)
 
 
-@cache
-def _window_index(channels: int, batch: int, length: int, kernel: int, device: torch.device) -> torch.Tensor:
-    """[C k, B N] positions in a contiguous [C, B, L] tensor: row c k + j, column b N + n holds
-    the position of (c, b, n + j), the j-th tap of output step n's window (N = L - k + 1)."""
-    n = length - kernel + 1
-    c, j, b, t = torch.meshgrid(
-        torch.arange(channels), torch.arange(kernel), torch.arange(batch), torch.arange(n), indexing="ij"
-    )
-    return (c * batch * length + b * length + t + j).reshape(channels * kernel, batch * n).to(device)
-
-
 def _conv_as_product(h: torch.Tensor, conv: nn.Conv1d) -> torch.Tensor:
-    """Channel-major [C, B, L] -> [O, B, L - k + 1]: `conv` (stride 1, no padding of its own, as
-    in `_conv_stack`) as one product W [O, C k] @ windows [C k, B N], the windows gathered in one
-    `take`. The same values to float rounding; why: on the planner's every answer the CPU runs
-    these few-column convolutions (10 steps) slower through the convolution kernels than as this
-    product (BENCHMARKS.md, "The image summary folded"), and each op fewer counts after the
-    backbone has left the caches cold ("Kernels chosen by measurement")."""
-    c, b, length = h.shape
-    k = conv.kernel_size[0]
-    columns = torch.take(h, _window_index(c, b, length, k, h.device))
+    """[B, C, L] -> [B, O, L - k + 1]: `conv` (stride 1, no padding of its own, as in
+    `_conv_stack`) as one product W [O, C k] @ windows [C k, B N]. The same values to float
+    rounding; why: on the planner's every answer the CPU runs these few-column convolutions (10
+    steps) slower through the convolution kernels than as this product (BENCHMARKS.md, "The
+    image summary folded")."""
+    b = h.shape[0]
+    windows = h.unfold(2, conv.kernel_size[0], 1)  # [B, C, N, k]
+    n = windows.shape[2]
+    columns = windows.permute(1, 3, 0, 2).reshape(-1, b * n)  # [C k, B N], row c k + j
     out = torch.mm(conv.weight.view(conv.out_channels, -1), columns)
     if conv.bias is not None:
         out = out + conv.bias[:, None]
-    return out.view(conv.out_channels, b, length - k + 1)
+    return out.view(-1, b, n).transpose(0, 1)
 
 
 class ACDModel(nn.Module):
@@ -201,7 +189,7 @@ class ACDModel(nn.Module):
         """[B, hidden * N] output of the decoder's first convolution (before its GELU: a sum of
         `first_stage_table` rows) -> [B, N, 12] normalised: the decoder from its first GELU on,
         each later convolution as one matrix product (`_conv_as_product`)."""
-        h = h.view(h.shape[0], -1, self.cfg.chunk_len).transpose(0, 1)  # channel-major [C, B, N] throughout
+        h = h.view(h.shape[0], -1, self.cfg.chunk_len)
         for layer in islice(self.decoder, 2, None):  # functional calls: no module call per layer
             if isinstance(layer, nn.Conv1d):
                 h = _conv_as_product(h, layer)
@@ -211,7 +199,7 @@ class ACDModel(nn.Module):
                 h = F.gelu(h, approximate=layer.approximate)
             else:
                 h = layer(h)
-        return h.permute(1, 2, 0)
+        return h.transpose(1, 2)
 
     @torch.no_grad()
     def first_stage_table(self) -> tuple[torch.Tensor, torch.Tensor]:

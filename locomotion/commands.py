@@ -99,8 +99,9 @@ def snap_discrete(command: np.ndarray) -> np.ndarray:
 
 @cache
 def _snap_tables(device: torch.device, dtype: torch.dtype) -> tuple[torch.Tensor, ...]:
-    """(discrete dims [D], midpoints between their sorted allowed values [D, V - 1] (+inf where a
-    dim has fewer values), flat index offsets [D]) on `device`; and the values, flat [D * V]."""
+    """What `snap_discrete_tensor` looks up, on `device`: the discrete dims [D]; the midpoints
+    between each one's sorted allowed values [D, V - 1] (+inf where a dim has fewer values); the
+    offset of each dim's row [D] in the allowed values, flat [D * V]."""
     width = max(len(COMMAND_DIMS[i].discrete) for i in DISCRETE_DIMS)
     values = torch.full((len(DISCRETE_DIMS), width), float("nan"), dtype=torch.float64)
     mids = torch.full((len(DISCRETE_DIMS), width - 1), float("inf"), dtype=torch.float64)
