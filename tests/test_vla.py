@@ -1109,7 +1109,7 @@ def test_inference_kernels_give_the_same_answers_and_tuning_keeps_the_quickest(m
 
     def slow_unless_quickest(*args):
         if model.kernels != quickest:
-            time.sleep(0.003)
+            time.sleep(0.01)
         return act_raw(*args)
 
     monkeypatch.setattr(planner, "act_raw", slow_unless_quickest)
@@ -1117,7 +1117,7 @@ def test_inference_kernels_give_the_same_answers_and_tuning_keeps_the_quickest(m
     assert model.kernels == quickest and tuning["kernels"] == asdict(quickest)
     medians = tuning["median_ms"]
     others = [m for label, m in medians.items() if label != "few_rows_linear+onednn_convs"]
-    assert len(others) == 3 and all(medians["few_rows_linear+onednn_convs"] + 2.0 < m for m in others)
+    assert len(others) == 3 and all(medians["few_rows_linear+onednn_convs"] + 5.0 < m for m in others)
 
 
 def test_fused_prefix_is_one_row_that_carries_image_instruction_and_proprio():
