@@ -1116,8 +1116,9 @@ def test_inference_kernels_give_the_same_answers_and_tuning_keeps_the_quickest(m
     tuning = planner.tune_kernels(rounds=2, answers=2)
     assert model.kernels == quickest and tuning["kernels"] == asdict(quickest)
     medians = tuning["median_ms"]
-    others = [m for label, m in medians.items() if label != "few_rows_linear+onednn_convs"]
-    assert len(others) == 3 and all(medians["few_rows_linear+onednn_convs"] + 5.0 < m for m in others)
+    others = [m for label, m in medians.items() if label != quickest.label]
+    assert quickest.label == "few_rows_linear+onednn_convs"
+    assert len(others) == 3 and all(medians[quickest.label] + 5.0 < m for m in others)
 
 
 def test_fused_prefix_is_one_row_that_carries_image_instruction_and_proprio():
@@ -1313,8 +1314,7 @@ def test_bench_times_the_shipped_planners_and_the_speedup_per_block(capsys):
         assert (
             set(variant["kernels"]) == {"few_rows_transposed", "onednn_convs"} and len(variant["kernel_tuning_ms"]) == 4
         )
-        chosen = "few_rows_" + ("transposed" if variant["kernels"]["few_rows_transposed"] else "linear")
-        chosen += "+" + ("onednn" if variant["kernels"]["onednn_convs"] else "native") + "_convs"
+        chosen = InferenceKernels(**variant["kernels"]).label
         assert variant["kernel_tuning_ms"][chosen] == min(variant["kernel_tuning_ms"].values())
     machine = out["machine"]  # the machine's state the timings were taken in
     assert machine["python_loop_ns"] > 0 and machine["torch_small_op_us"] > 0 and machine["matmul_512_gflops"] > 0

@@ -50,6 +50,12 @@ class InferenceKernels:
     few_rows_transposed: bool = True
     onednn_convs: bool = True
 
+    @property
+    def label(self) -> str:
+        """A readable name, e.g. "few_rows_linear+native_convs" (`vla.bench`'s `kernel_tuning_ms` keys)."""
+        rows = "few_rows_transposed" if self.few_rows_transposed else "few_rows_linear"
+        return f"{rows}+{'onednn' if self.onednn_convs else 'native'}_convs"
+
 
 @contextmanager
 def _onednn(enabled: bool) -> Iterator[None]:

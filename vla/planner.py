@@ -147,7 +147,7 @@ class Planner:
         medians = {k: float(np.median(v)) * 1e3 for k, v in times.items()}
         best = min(medians, key=medians.get)
         self.model.use_kernels(best)
-        return {"kernels": asdict(best), "median_ms": {_kernels_label(k): m for k, m in medians.items()}}
+        return {"kernels": asdict(best), "median_ms": {k.label: m for k, m in medians.items()}}
 
     def describe(self) -> dict:
         """Which planner this is, for a results file: variant, answer shape, the file and its
@@ -257,11 +257,6 @@ class Planner:
 
     def act(self, obs: dict[str, Any], task=None) -> tuple[np.ndarray, dict]:
         return self.act_raw(obs["image"], obs["instruction"], obs["proprio"], obs.get("previous_image"))
-
-
-def _kernels_label(kernels: InferenceKernels) -> str:
-    rows = "few_rows_transposed" if kernels.few_rows_transposed else "few_rows_linear"
-    return f"{rows}+{'onednn' if kernels.onednn_convs else 'native'}_convs"
 
 
 # files written before the image encoder became FiLM-able named its layers net.<i>
