@@ -3,6 +3,7 @@ import os
 import subprocess
 import sys
 import time
+from collections import defaultdict
 from dataclasses import asdict
 from pathlib import Path
 
@@ -631,6 +632,33 @@ def test_first_frame_probe_script_runs(capsys, load_script):
     out = probe.main([*args, "--test-split", "unseen_visual", "--test-scenes", "3"])
     assert out["colour_match"] and out["test_split"] == "unseen_visual" and out["test_frames"] > 0
     assert 0.0 <= out["test_turn_accuracy"] <= 1.0
+
+
+def test_answer_parts_times_each_part_without_changing_the_answers(capsys, load_script):
+    """scripts/answer_parts.py wraps a planner's image encoder, backbone and decode: the answers
+    stay the same, the first backbone call per answer is the prefill and the others the decode
+    steps (11 for quart's 12 tokens, 3 for quart-online-10's 4), and the parts sum to the answer."""
+    parts = load_script("answer_parts")
+    rng = np.random.default_rng(3)
+    image = rng.integers(0, 255, (64, 64, 3), dtype=np.uint8)
+    proprio = rng.normal(size=23).astype(np.float32)
+    for variant, steps in (("quart", 11), ("quart-online-10", 3)):
+        plain, timed = load_planner(variant), load_planner(variant)
+        current, out = parts.instrument(timed), defaultdict(list)
+        for _ in range(2):
+            expected, _ = plain.act_raw(image, "go to the red ball", proprio)
+            got, info = timed.act_raw(image, "go to the red ball", proprio)
+            np.testing.assert_array_equal(got, expected)
+            parts.record_answer(current, info["wall_time_s"], out)
+        assert out["backbone_steps"] == [steps, steps] and len(out["backbone_step"]) == 2 * steps
+        assert all(v == [] for v in current.values())  # cleared for the next answer
+        named = sum(out[k][0] for k in ("image_encoder", "backbone_prefill", "action_decode"))
+        assert 0 < named + sum(out["backbone_step"][:steps]) <= out["total"][0]
+    parts.main(["--variants", "quart,quart-online-10", "--blocks", "1", "--no-tune-kernels", "--json"])
+    result = json.loads(capsys.readouterr().out)
+    assert result["quart"]["backbone_steps"] == 11 and result["quart-online-10"]["backbone_steps"] == 3
+    assert result["speedup_vs_quart_of_medians"] > 1
+    assert all(result["quart-online-10"][f"{k}_us"] > 0 for k in parts.PARTS if k != "rest")
 
 
 def test_bench_ab_alternates_the_trees_and_summarises_each(load_script, tmp_path):

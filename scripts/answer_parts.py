@@ -1,0 +1,128 @@
+"""Where a planner's answer spends its time: the parts of `Planner.act_raw`, timed in place.
+
+    python scripts/answer_parts.py --variants quart,quart-online-10 --blocks 20 --json
+
+The speed-up of #5 is 10 (P + 11 s) / (P + 3 s + d) for the prefill P, one backbone step s
+and quart-online-10's ACD decode d (BENCHMARKS.md, "Where things stand"), so which part a
+change cuts decides whether it moves the ratio. This times each part inside whole answers,
+where the caches are as cold as a deployed planner's (a part timed alone in a loop runs
+warm and quicker: BENCHMARKS.md, "Where an answer's time goes"): it wraps the planner's own
+image encoder (`pooled`: convolutions and colour map), backbone (its first call per answer is
+the prefill, the others the decode steps) and vocabulary decode, and leaves the code they run
+as it is. `rest` is everything else of the answer (the prefix's small MLPs, the action head's
+products and argmax, input checks). The planners' kernels are tuned first
+(`Planner.tune_kernels`, as `vla.bench` does); their queries alternate in blocks
+of 10, as in `vla.bench`. Prints medians in microseconds per answer (JSON with `--json`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from collections import defaultdict
+from collections.abc import Callable
+
+import numpy as np
+import torch
+
+from vla.planner import Planner, load_planner
+
+PARTS = ("image_encoder", "backbone_prefill", "backbone_step", "action_decode", "rest", "total")
+
+
+def _timed(fn: Callable, record: Callable[[float], None]) -> Callable:
+    def wrapper(*args, **kwargs):
+        t0 = time.perf_counter()
+        out = fn(*args, **kwargs)
+        record(time.perf_counter() - t0)
+        return out
+
+    return wrapper
+
+
+def instrument(planner: Planner) -> dict[str, list[float]]:
+    """Wrap the planner's parts (instance attributes only) so each answer records their times
+    into the returned lists; `record_answer` folds them into the totals after each answer."""
+    model = planner.model
+    current: dict[str, list[float]] = defaultdict(list)
+    model.image.pooled = _timed(model.image.pooled, current["image_encoder"].append)
+    model.backbone.forward = _timed(model.backbone.forward, current["backbone"].append)
+    planner.vocab.decode = _timed(planner.vocab.decode, current["action_decode"].append)
+    return current
+
+
+def record_answer(current: dict[str, list[float]], total: float, out: dict[str, list[float]]) -> None:
+    """Fold one answer's part times into `out` (seconds) and clear them for the next answer."""
+    backbone = current["backbone"]
+    parts = {
+        "image_encoder": sum(current["image_encoder"]),
+        "backbone_prefill": backbone[0],
+        "action_decode": sum(current["action_decode"]),
+    }
+    steps = backbone[1:]
+    out["backbone_step"].extend(steps)
+    out["backbone_steps"].append(float(len(steps)))
+    parts["rest"] = total - sum(parts.values()) - sum(steps)
+    parts["total"] = total
+    for key, value in parts.items():
+        out[key].append(value)
+    for values in current.values():
+        values.clear()
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--variants", default="quart,quart-online-10", help="variant names or planner .pt files")
+    parser.add_argument("--blocks", type=int, default=20, help="blocks of 10 answers per planner")
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--no-tune-kernels", action="store_true")
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args(argv)
+    if args.blocks < 1:
+        parser.error("--blocks must be >= 1")
+
+    torch.set_num_threads(args.threads)
+    planners = {v: load_planner(v) for v in args.variants.split(",")}
+    kernels = {v: None if args.no_tune_kernels else p.tune_kernels()["kernels"] for v, p in planners.items()}
+    rng = np.random.default_rng(0)
+    size = next(iter(planners.values())).model.cfg.image_size
+    image = rng.integers(0, 255, (size, size, 3), dtype=np.uint8)
+    proprio = rng.normal(size=23).astype(np.float32)
+    instruction = "go to the red ball with a trotting gait"
+    current = {v: instrument(p) for v, p in planners.items()}
+    times: dict[str, dict[str, list[float]]] = {v: defaultdict(list) for v in planners}
+    for block in range(args.blocks + 1):  # block 0 warms every planner up
+        for v, planner in planners.items():
+            for _ in range(10):
+                t0 = time.perf_counter()
+                planner.act_raw(image, instruction, proprio)
+                total = time.perf_counter() - t0
+                if block:
+                    record_answer(current[v], total, times[v])
+                else:
+                    for values in current[v].values():
+                        values.clear()
+    out = {
+        v: {
+            **{f"{k}_us": float(np.median(t[k])) * 1e6 for k in PARTS},
+            "backbone_steps": int(np.median(t["backbone_steps"])),
+            "kernels": kernels[v],
+        }
+        for v, t in times.items()
+    }
+    if "quart" in out and "quart-online-10" in out:
+        q, o = out["quart"], out["quart-online-10"]
+        out["speedup_vs_quart_of_medians"] = 10 * q["total_us"] / o["total_us"]
+    if args.json:
+        print(json.dumps(out))
+        return
+    for v, r in out.items():
+        if isinstance(r, dict):
+            print(v, " ".join(f"{k}={r[f'{k}_us']:.0f}" for k in PARTS), f"steps={r['backbone_steps']}")
+    if "speedup_vs_quart_of_medians" in out:
+        print(f"speed-up of the median answers: {out['speedup_vs_quart_of_medians']:.2f}")
+
+
+if __name__ == "__main__":
+    main()
