@@ -7,7 +7,10 @@
 # Times are estimates for the 2-core CPU machine of BENCHMARKS.md, from its per-step and
 # per-episode figures: about 7 h in all without the walker (evaluation is half of it:
 # learned planners take 3-7 s per episode under fuyu-8b, and 12-30 s without latency,
-# where they are re-queried at every 50 Hz step). Every training step checkpoints and resumes: rerun a step with `--resume`
+# where they are re-queried at every 50 Hz step). Measured on a quicker 2-core CPU (an Intel Xeon with
+# AMX, 2026-12-20; BENCHMARKS.md, "Both planners on their whole recipes" and "quart on its whole recipe"):
+# the quart-online-10 and quart trainings 27 and 40 min, their 900 fuyu-8b episodes each 9.4 and 8.4 min,
+# the two collections 5 and 15 min. Every training step checkpoints and resumes: rerun a step with `--resume`
 # after an interruption. Trained artefacts are exported over the shipped ones in
 # locomotion/assets, acd/assets and vla/assets; `git checkout -- '*/assets'` restores them.
 set -euo pipefail
