@@ -5,6 +5,7 @@
     python scripts/lagged_expert.py --tasks go_avoid --episodes 48 --bar-amplitude 1.5 --bar-period 7 9 --json
     python scripts/lagged_expert.py --tasks go_avoid --episodes 99 --shape two-tokens=2x10 --json  # one more shape
     python scripts/lagged_expert.py --tasks go_avoid --episodes 99 --ball-count 3 --json  # a row of balls, one rolls
+    python scripts/lagged_expert.py --tasks go_avoid --episodes 99 --bar released --json  # the released bar
 
 For each planner shape (quart: 12 tokens, one command per answer; quart-online-10: the
 shipped chunk-10 tokenizer's tokens, 10 commands per answer; and no latency) the expert answers with perfect
@@ -25,7 +26,7 @@ import numpy as np
 
 from acd import load_tokenizer
 from tasks import SPLITS, TASKS, make_task
-from tasks.go_avoid import set_ball_release, set_bar
+from tasks.go_avoid import BAR_MOTIONS, set_ball_release, set_bar
 from tasks.latency import make_latency
 from tasks.loop import ExpertPlanner, run_episode
 from tasks.parallel import run_jobs
@@ -40,6 +41,7 @@ def _init(
     bar_amplitude: float | None = None,
     bar_period: tuple[float, float] | None = None,
     ball_count: int | None = None,
+    bar_motion: str | None = None,
 ) -> None:
     import torch
 
@@ -49,7 +51,7 @@ def _init(
     _W["walker"] = load_walker(walker)
     # every ball of go_avoid released this long before it would meet the robot; that many balls
     set_ball_release(None if release_time is None else (release_time, release_time), ball_count)
-    set_bar(bar_amplitude, bar_period)  # another sliding bar where given: a design sweep
+    set_bar(bar_amplitude, bar_period, bar_motion)  # another sliding bar (a design sweep) or the released one
 
 
 def parse_shape(text: str) -> tuple[str, tuple[int, int]]:
@@ -89,6 +91,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--bar-period", type=float, nargs=2, default=None, metavar=("LO", "HI"), help="go_avoid: bar period (s)"
     )
+    parser.add_argument("--bar", choices=BAR_MOTIONS, default=None, help="go_avoid: the bar's motion")
     parser.add_argument("--shape", action="append", default=[], metavar="NAME=TxN", help="one more answer shape")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
@@ -102,7 +105,7 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(f"unknown task(s) {unknown}; choose from {sorted(TASKS)}")
     make_latency(args.latency)  # an unknown profile is an error before any simulation
     try:  # a bad bar or ball is an error here, before the workers start
-        set_bar(args.bar_amplitude, args.bar_period)
+        set_bar(args.bar_amplitude, args.bar_period, args.bar)
         release = None if args.release_time is None else (args.release_time, args.release_time)
         set_ball_release(release, args.ball_count)
     except ValueError as exc:
@@ -114,13 +117,15 @@ def main(argv: list[str] | None = None) -> None:
         for seed in range(args.seed, args.seed + args.episodes)
     ]
     t0 = time.time()
-    init_args = (args.walker, args.release_time, args.bar_amplitude, args.bar_period, args.ball_count)
+    init_args = (args.walker, args.release_time, args.bar_amplitude, args.bar_period, args.ball_count, args.bar)
     results = list(run_jobs(_episode, jobs, args.workers, _init, init_args))
     out: dict = {"latency": args.latency, "split": args.split, "episodes": args.episodes}
     if args.release_time is not None:
         out["release_time"] = args.release_time
     if args.ball_count is not None:
         out["ball_count"] = args.ball_count
+    if args.bar is not None:
+        out["bar"] = args.bar
     if args.bar_amplitude is not None:
         out["bar_amplitude"] = args.bar_amplitude
     if args.bar_period is not None:

@@ -23,7 +23,8 @@ a stop, the robot keeps standing for a drawn 0 to S seconds while the label alre
 ``--go-avoid-balls K`` collects go_avoid with a row of K look-alike balls of which a drawn
 one rolls (`tasks.go_avoid.set_ball_release`; default 3, the shipped planners' data; 1: the one ball
 of the earlier sessions); the
-go_avoid episodes record it as ``go_avoid_balls``.
+go_avoid episodes record it as ``go_avoid_balls``. ``--go-avoid-bar sliding|released`` picks
+the bar's motion (`tasks.go_avoid.set_bar`), recorded as ``go_avoid_bar``.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ import numpy as np
 from locomotion import commands as cmds
 from tasks import SPLITS, TASKS, make_task
 from tasks.dataset import FORMAT_VERSION, append_manifest, episode_path, load_manifest, write_episode
-from tasks.go_avoid import DEFAULT_BALL_COUNT, add_ball_count_argument, set_ball_release
+from tasks.go_avoid import DEFAULT_BALL_COUNT, DEFAULT_BAR_MOTION, add_go_avoid_arguments, configure
 from tasks.loop import ExpertPlanner, run_episode
 from tasks.parallel import run_jobs
 from tasks.video import VideoRecorder
@@ -60,18 +61,18 @@ def _init_worker(
     noise: float = 0.0,
     hesitate: float = 0.0,
     go_avoid_balls: int = DEFAULT_BALL_COUNT,
+    go_avoid_bar: str = DEFAULT_BAR_MOTION,
 ) -> None:
     import torch
 
     from locomotion import load_walker
 
-    set_ball_release(count=go_avoid_balls)
+    _WORKER["go_avoid"] = configure(go_avoid_balls, go_avoid_bar)
     torch.set_num_threads(1)
     _WORKER["walker"] = load_walker(walker)
     _WORKER["image_size"] = image_size
     _WORKER["noise"] = noise
     _WORKER["hesitate"] = hesitate
-    _WORKER["go_avoid_balls"] = go_avoid_balls
 
 
 def collect_one(job: tuple[str, str, int, int, str, bool]) -> dict:
@@ -113,7 +114,7 @@ def collect_one(job: tuple[str, str, int, int, str, bool]) -> dict:
         "hesitation_s": expert.hesitation.total_s,  # the standing added after its first stop
         "referent_xy": [float(v) for v in task.referent_xy()],  # what the instruction names (privileged)
         "version": FORMAT_VERSION,
-        **({"go_avoid_balls": _WORKER["go_avoid_balls"]} if task_name == "go_avoid" else {}),
+        **(_WORKER["go_avoid"] if task_name == "go_avoid" else {}),
     }
     path = episode_path(Path(out), task_name, split, seed, res.success)
     write_episode(path, arrays, meta)
@@ -144,6 +145,7 @@ def collect(
     noise: float = 0.0,
     hesitate: float = 0.0,
     go_avoid_balls: int = DEFAULT_BALL_COUNT,
+    go_avoid_bar: str = DEFAULT_BAR_MOTION,
 ) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     done = {(e["task"], e["split"], e["seed"]) for e in load_manifest(out)}
@@ -163,7 +165,7 @@ def collect(
         jobs,
         workers,
         _init_worker,
-        (walker, image_size, noise, hesitate, go_avoid_balls),
+        (walker, image_size, noise, hesitate, go_avoid_balls, go_avoid_bar),
         desc="collect",
         progress=progress,
         postfix=lambda rs: f"success={sum(r['success'] for r in rs)}/{len(rs)}",
@@ -198,7 +200,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--hesitate", type=float, default=0.0, help="max seconds the robot keeps standing after the expert walks on"
     )
-    add_ball_count_argument(parser)
+    add_go_avoid_arguments(parser)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     if args.noise < 0 or args.hesitate < 0:
@@ -220,6 +222,7 @@ def main(argv: list[str] | None = None) -> None:
         noise=args.noise,
         hesitate=args.hesitate,
         go_avoid_balls=args.go_avoid_balls,
+        go_avoid_bar=args.go_avoid_bar,
     )
     print(json.dumps(stats) if args.json else "\n".join(f"{k:>18}: {v}" for k, v in stats.items()))
 

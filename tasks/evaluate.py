@@ -13,7 +13,8 @@ comma list of planners each is evaluated on the same episodes and a comparison t
 planner) is printed and saved as `compare_<latency>.md`. `--go-avoid-balls K` evaluates
 go_avoid with a row of K look-alike balls of which a drawn one rolls (default 3: the row
 the shipped planners were trained on; 1: the one ball of the earlier sessions;
-`tasks.go_avoid.set_ball_release`).
+`tasks.go_avoid.set_ball_release`); `--go-avoid-bar sliding|released` its bar's motion
+(`tasks.go_avoid.set_bar`). Every result records both.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ import numpy as np
 import yaml
 
 from tasks import SPLITS, TASKS, make_task
-from tasks.go_avoid import DEFAULT_BALL_COUNT, add_ball_count_argument, set_ball_release
+from tasks.go_avoid import BAR_MOTIONS, DEFAULT_BALL_COUNT, DEFAULT_BAR_MOTION, add_go_avoid_arguments, configure
 from tasks.latency import make_latency
 from tasks.loop import ExpertPlanner, run_episode
 from tasks.parallel import run_jobs
@@ -100,13 +101,14 @@ def _init(
     walker: str | None,
     image_size: int,
     go_avoid_balls: int = DEFAULT_BALL_COUNT,
+    go_avoid_bar: str = DEFAULT_BAR_MOTION,
 ) -> None:
     import torch
 
     from locomotion import load_walker
 
     torch.set_num_threads(1)
-    set_ball_release(count=go_avoid_balls)
+    configure(go_avoid_balls, go_avoid_bar)
     _W.update(
         planner=build_planner(planner),
         latency=make_latency(latency, scale),
@@ -246,13 +248,16 @@ def evaluate(
     progress: bool = True,
     save: bool = True,
     go_avoid_balls: int = DEFAULT_BALL_COUNT,
+    go_avoid_bar: str = DEFAULT_BAR_MOTION,
 ) -> dict[str, Any]:
     """Run the suite and return the summary (also saved as JSON + Markdown under `out`).
     `go_avoid_balls`: go_avoid's row of look-alike balls, one of which rolls (the default, 3, is
     what the shipped planners were trained on; 1: the one ball of the earlier sessions;
-    `tasks.go_avoid.set_ball_release`)."""
+    `tasks.go_avoid.set_ball_release`); `go_avoid_bar`: its bar's motion (`tasks.go_avoid.BAR_MOTIONS`)."""
     if go_avoid_balls < 1:
         raise SystemExit(f"--go-avoid-balls must be >= 1, got {go_avoid_balls}")
+    if go_avoid_bar not in BAR_MOTIONS:
+        raise SystemExit(f"--go-avoid-bar must be one of {BAR_MOTIONS}, got {go_avoid_bar!r}")
     try:
         make_latency(latency)  # validate before any simulation
     except ValueError as exc:
@@ -277,7 +282,7 @@ def evaluate(
             jobs,
             workers,
             _init,
-            (planner, latency, latency_scale, hold, walker, image_size, go_avoid_balls),
+            (planner, latency, latency_scale, hold, walker, image_size, go_avoid_balls, go_avoid_bar),
             desc=f"eval {planner}",
             progress=progress,
             postfix=lambda rs: f"success={sum(r['success'] for r in rs)}/{len(rs)}",
@@ -286,6 +291,7 @@ def evaluate(
     summary = summarize(results, planner, latency)
     summary["latency_scale"] = latency_scale
     summary["go_avoid_balls"] = go_avoid_balls  # the default may change: every result says which go_avoid
+    summary["go_avoid_bar"] = go_avoid_bar
     # which planner gave these figures (file, hash, tokens, training step), where it can say
     summary["planner_info"] = built.describe() if hasattr(built, "describe") else {"name": built.name}
     summary["query_latency_s"] = float(np.mean([r["mean_latency_s"] for r in results])) if results else 0.0
@@ -329,7 +335,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--video", type=int, default=0, help="mp4s of the first K episodes per task/split")
     parser.add_argument("--instructions", type=Path, default=None)
     parser.add_argument("--out", type=Path, default=Path("results"))
-    add_ball_count_argument(parser)
+    add_go_avoid_arguments(parser)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
 
@@ -373,6 +379,7 @@ def run_one(planner: str, tasks: list[str], splits: list[str], args: argparse.Na
         args.out,
         progress=not args.json,
         go_avoid_balls=args.go_avoid_balls,
+        go_avoid_bar=args.go_avoid_bar,
     )
 
 

@@ -13,6 +13,7 @@ import numpy as np
 
 from locomotion import commands as cmds
 from tasks.base import Task
+from tasks.go_avoid import BAR_KINDS
 
 CRUISE_SPEED = 0.7
 ROBOT_RADIUS = 0.35
@@ -202,7 +203,7 @@ class UnloadExpert(Expert):
 
 
 class GoAvoidExpert(Expert):
-    """Static obstacle: detour. Sliding bar: wait at a stand-off until the crossing is clear.
+    """Static obstacle: detour. Sliding or released bar: wait at a stand-off until the crossing is clear.
     Rolling ball: walk on while it rests beside the path; once it rolls, stop until it has passed."""
 
     standoff = 1.0  # m before the crossing line (sliding bar)
@@ -243,7 +244,7 @@ class GoAvoidExpert(Expert):
         t_in = max(0.0, (cross_x - hx - ROBOT_HALF_LENGTH - xy[0]) / CRUISE_SPEED)
         t_out = (cross_x + hx + ROBOT_HALF_LENGTH - xy[0]) / CRUISE_SPEED + 0.4
         for dt in np.linspace(t_in, t_out, 25):
-            if task.layout["kind"] == "sliding_bar":
+            if task.layout["kind"] in BAR_KINDS:  # a bar's path is known ahead (a released one's once released)
                 p = task._bar_pos(task.world.time + dt)[:2]
             else:
                 p = obstacle["pos"] + obstacle["vel"] * dt

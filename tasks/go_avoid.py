@@ -1,8 +1,10 @@
 """go_avoid: reach the target while avoiding an obstacle, static or moving into the path.
 
 Obstacles: a static block near the straight line to the target, a ball that starts
-rolling across the path when the robot comes near, or a bar sliding back and forth across
-it (mocap). Touching the obstacle fails; reaction time decides the moving cases.
+rolling across the path when the robot comes near, or a bar (mocap) that either slides back
+and forth across it (`--go-avoid-bar sliding`) or rests beside it and is released across it
+as the ball is (`--go-avoid-bar released`). Touching the obstacle fails; reaction time
+decides the moving cases.
 
 The ball waits at rest beside the path, on the robot's left, in view of its camera, and
 rolls across the path once the robot, at the speed it is moving, would reach the meeting
@@ -25,6 +27,13 @@ tests anticipation more than reaction. So since the thirtieth session the scene 
 `DEFAULT_BALL_COUNT` (3) look-alike balls beside the path of which a drawn one rolls, so that
 where it rolls is not in the frame (`set_ball_release(count=1)`, `--go-avoid-balls 1`: the one
 ball of the earlier sessions); the shipped planners were trained on the row.
+The released bar (`set_bar(motion="released")`, `--go-avoid-bar released`; BENCHMARKS.md "A
+released bar, trained on", "The released bar built in"): the sliding bar sweeps back and
+forth, so a planner trained on latency-shifted labels learns to foresee it and the learned
+quart passed as many sliding bars as quart-online-10. Released by the ball's rule (its own
+release time drawn per episode, nothing in the scene showing it), the bar rests `BAR_REST`
+beside the path, crosses the path line `release_time` after its release and rests as far on
+the other side: only seeing it move tells when.
 Why this form (since 2026-12-16, seventeenth session; BENCHMARKS.md, "A ball released on
 time to reach"): the sixteenth session's ball was released at a distance drawn from
 1.0-1.4 m, which left a robot at cruise speed 0.7-1.3 s to stop: enough for quart's 0.5 s
@@ -67,12 +76,25 @@ SPEED_WINDOW = 15  # control steps (0.3 s) over which the robot's forward speed 
 BAR_HALF = (0.1, 0.5, 0.15)
 BAR_AMPLITUDE = 2.0  # m: the bar's centre sweeps this far to either side of the path
 BAR_PERIOD = (5.0, 7.0)  # s per back-and-forth sweep, drawn per episode
+BAR_MOTIONS = ("sliding", "released")
+DEFAULT_BAR_MOTION = "sliding"  # the CLIs' default
+BAR_MOTION = DEFAULT_BAR_MOTION  # as built in this process: `set_bar(motion=...)`
+BAR_REST = 1.2  # m: the released bar's centre rests this far left of the path line, and as far right once crossed
+BAR_RELEASE_STREAM = 77  # the released bar's release time: rng([seed, 77]), every other draw the sliding bar's
+BAR_KINDS = ("sliding_bar", "released_bar")  # the layouts' kind of a bar, by its motion
 
 
-def set_bar(amplitude: float | None = None, period: tuple[float, float] | None = None) -> None:
-    """Change the sliding bar of every go_avoid built from now on in this process (a design
-    sweep: scripts/lagged_expert.py, scripts/bar_waits.py); None keeps a constant as it is."""
-    global BAR_AMPLITUDE, BAR_PERIOD
+def set_bar(
+    amplitude: float | None = None, period: tuple[float, float] | None = None, motion: str | None = None
+) -> None:
+    """Change the bar of every go_avoid built from now on in this process: the sliding bar's
+    sweep (a design sweep: scripts/lagged_expert.py, scripts/bar_waits.py) or the bar's motion
+    (`BAR_MOTIONS`: collection and evaluation, `--go-avoid-bar`); None keeps a constant as it is."""
+    global BAR_AMPLITUDE, BAR_PERIOD, BAR_MOTION
+    if motion is not None:
+        if motion not in BAR_MOTIONS:
+            raise ValueError(f"the bar's motion must be one of {BAR_MOTIONS}, got {motion!r}")
+        BAR_MOTION = motion
     if amplitude is not None:
         if not amplitude > 0:
             raise ValueError(f"the bar's amplitude must be > 0 m, got {amplitude}")
@@ -95,14 +117,29 @@ def ball_count_arg(text: str) -> int:
     return count
 
 
-def add_ball_count_argument(parser: argparse.ArgumentParser) -> None:
-    """The `--go-avoid-balls K` option that collection, evaluation and the sweep share."""
+def add_go_avoid_arguments(parser: argparse.ArgumentParser) -> None:
+    """The `--go-avoid-balls K` and `--go-avoid-bar MOTION` options that collection, evaluation
+    and the sweep share (`configure` applies them)."""
     parser.add_argument(
         "--go-avoid-balls",
         type=ball_count_arg,
         default=DEFAULT_BALL_COUNT,
         help=f"go_avoid: balls beside the path, one rolls (default {DEFAULT_BALL_COUNT})",
     )
+    parser.add_argument(
+        "--go-avoid-bar",
+        choices=BAR_MOTIONS,
+        default=DEFAULT_BAR_MOTION,
+        help=f"go_avoid: the bar slides back and forth or is released as the ball is (default {DEFAULT_BAR_MOTION})",
+    )
+
+
+def configure(balls: int = DEFAULT_BALL_COUNT, bar: str = DEFAULT_BAR_MOTION) -> dict[str, int | str]:
+    """Set go_avoid's scene for this process (and for each worker: their inits call it); returns
+    what a dataset or result records of it."""
+    set_ball_release(count=balls)
+    set_bar(motion=bar)
+    return {"go_avoid_balls": BALL_COUNT, "go_avoid_bar": BAR_MOTION}
 
 
 def set_ball_release(time_range: tuple[float, float] | None = None, count: int | None = None) -> None:
@@ -165,11 +202,14 @@ class GoAvoid(Task):
             lay["obstacle_pos"] = (cross_x, line_y + offset)
             lay["ball_vel"] = (0.0, -offset / release_time)
             lay["release_time"] = release_time
-        else:
-            lay["bar_amplitude"] = BAR_AMPLITUDE
-            lay["bar_period"] = float(rng.uniform(*BAR_PERIOD))
-            lay["bar_phase"] = float(rng.uniform(0, 2 * np.pi))
+        else:  # drawn alike for both motions: the rest of the episode (target, instruction) is the same
+            period, phase = float(rng.uniform(*BAR_PERIOD)), float(rng.uniform(0, 2 * np.pi))
             lay["obstacle_pos"] = (cross_x, line_y)
+            if BAR_MOTION == "sliding":
+                lay.update(bar_amplitude=BAR_AMPLITUDE, bar_period=period, bar_phase=phase)
+            else:
+                release = np.random.default_rng([self.seed, BAR_RELEASE_STREAM]).uniform(*BALL_RELEASE_TIME)
+                lay.update(kind="released_bar", bar_rest=BAR_REST, release_time=float(release))
         self.layout.update(lay)
         return {"object": f"{color} {shape}"}
 
@@ -190,7 +230,8 @@ class GoAvoid(Task):
             for j, (rx, ry) in enumerate(self.layout.get("resting_balls", [])):  # look alike, never roll
                 rest = spec.worldbody.add_body(name=f"obstacle_rest{j}", pos=[rx, ry, BALL_RADIUS])
                 rest.add_geom(name=f"obstacle_rest{j}_ball", **ball)
-        else:
+        else:  # the released bar starts at rest beside the path, in the first frame too
+            oy += self.layout.get("bar_rest", 0.0)
             body = spec.worldbody.add_body(name="obstacle", pos=[ox, oy, BAR_HALF[2]], mocap=True)
             body.add_geom(
                 name="obstacle_bar", type=GEOM.mjGEOM_BOX, size=list(BAR_HALF), rgba=[0.35, 0.3, 0.3, 1], **OBJ
@@ -208,25 +249,44 @@ class GoAvoid(Task):
         self._mocap_id = m.body_mocapid[self.obstacle_body]
         self._ball_released = False  # every reset builds a fresh world: the ball rests again
         self.ball_release_x: float | None = None  # the robot's base x when the ball started rolling
+        self.bar_release_t: float | None = None  # the simulated time the released bar started moving
         self._recent_x: deque[float] = deque(maxlen=SPEED_WINDOW + 1)
         del d
 
+    def _release_due(self) -> float | None:
+        """The robot's base x if, at its speed, it would reach the meeting point within the drawn
+        `release_time` (the ball's and the released bar's rule), else None."""
+        x = float(self.robot_xy_yaw()[0][0])
+        self._recent_x.append(x)
+        speed = max(0.0, (x - self._recent_x[0]) / (LC.CONTROL_DT * max(1, len(self._recent_x) - 1)))
+        to_meet = self.layout["cross_x"] - BALL_MEET_SHORT - x
+        return x if to_meet <= speed * self.layout["release_time"] else None
+
     def _before_step(self):
         d = self.world.data
-        if self.layout["kind"] == "rolling_ball" and not self._ball_released:
-            x = float(self.robot_xy_yaw()[0][0])
-            self._recent_x.append(x)
-            speed = max(0.0, (x - self._recent_x[0]) / (LC.CONTROL_DT * max(1, len(self._recent_x) - 1)))
-            to_meet = self.layout["cross_x"] - BALL_MEET_SHORT - x
-            if to_meet <= speed * self.layout["release_time"]:
+        kind = self.layout["kind"]
+        if kind == "rolling_ball" and not self._ball_released:
+            x = self._release_due()
+            if x is not None:
                 d.qvel[self._ball_dof : self._ball_dof + 6] = self._ball_init_vel  # rolling without slipping
                 self._ball_released = True
                 self.ball_release_x = x
-        if self.layout["kind"] == "sliding_bar":
+        if kind == "released_bar" and self.bar_release_t is None and self._release_due() is not None:
+            self.bar_release_t = self.world.time
+        if kind in BAR_KINDS:
             d.mocap_pos[self._mocap_id] = self._bar_pos(self.world.time)
 
     def _bar_pos(self, t: float) -> np.ndarray:
-        return np.array([self.layout["obstacle_pos"][0], bar_y(self.layout, t), BAR_HALF[2]])
+        """The bar's centre at simulated time `t` (a released bar not yet released stays at rest:
+        the expert, which reads it ahead, cannot foresee the release either)."""
+        lay = self.layout
+        if lay["kind"] == "sliding_bar":
+            y = bar_y(lay, t)
+        else:
+            t0, rest, crossing = self.bar_release_t, lay["bar_rest"], lay["release_time"]
+            moved = 0.0 if t0 is None or t <= t0 else min(t - t0, 2 * crossing) * rest / crossing
+            y = lay["obstacle_pos"][1] + rest - moved
+        return np.array([lay["obstacle_pos"][0], y, BAR_HALF[2]])
 
     def referent_xy(self) -> np.ndarray:
         return np.array(self.layout["target"]["pos"], dtype=float)
@@ -243,7 +303,7 @@ class GoAvoid(Task):
     def obstacle_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Obstacle (position xy, velocity xy) now."""
         kind = self.layout["kind"]
-        if kind == "sliding_bar":
+        if kind in BAR_KINDS:
             t = self.world.time
             p = self._bar_pos(t)
             v = (self._bar_pos(t + 1e-3) - p) / 1e-3
@@ -256,7 +316,8 @@ class GoAvoid(Task):
 
     def _task_privileged(self):
         pos, vel = self.obstacle_state()
-        radius = {"static": 0.36, "rolling_ball": BALL_RADIUS, "sliding_bar": float(np.hypot(*BAR_HALF[:2]))}
+        bar_radius = float(np.hypot(*BAR_HALF[:2]))
+        radius = {"static": 0.36, "rolling_ball": BALL_RADIUS, "sliding_bar": bar_radius, "released_bar": bar_radius}
         out = {
             "target_xy": np.array(self.layout["target"]["pos"]),
             "obstacles": [],
@@ -272,7 +333,7 @@ class GoAvoid(Task):
                     "vel": vel,
                     "radius": radius[self.layout["kind"]],
                     "half_extent": np.array(BAR_HALF[:2])
-                    if self.layout["kind"] == "sliding_bar"
+                    if self.layout["kind"] in BAR_KINDS
                     else np.array([BALL_RADIUS, BALL_RADIUS]),
                 }
             )

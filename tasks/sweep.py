@@ -15,7 +15,7 @@ from pathlib import Path
 from tasks import SPLITS, TASKS
 from tasks.collect import parse_list
 from tasks.evaluate import evaluate
-from tasks.go_avoid import add_ball_count_argument
+from tasks.go_avoid import add_go_avoid_arguments
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -28,7 +28,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=Path("results"))
-    add_ball_count_argument(parser)
+    add_go_avoid_arguments(parser)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     tasks = parse_list(args.tasks, list(TASKS), "task(s)")
@@ -49,6 +49,7 @@ def main(argv: list[str] | None = None) -> None:
                 progress=not args.json,
                 save=False,
                 go_avoid_balls=args.go_avoid_balls,
+                go_avoid_bar=args.go_avoid_bar,
             )
             avg = sum(s["average"].values()) / len(s["average"])
             rows.append(

@@ -212,14 +212,19 @@ def test_go_avoid_with_a_row_of_balls_is_collected_and_evaluated_as_asked(tmp_pa
     from tasks.evaluate import evaluate
 
     monkeypatch.setattr(go_avoid, "BALL_COUNT", go_avoid.BALL_COUNT)  # in-process workers set it: restored
+    monkeypatch.setattr(go_avoid, "BAR_MOTION", go_avoid.BAR_MOTION)
     seed = next(s for s in range(100, 200) if _is_ball(s))
+    bar = next(m for m in go_avoid.BAR_MOTIONS if m != go_avoid.DEFAULT_BAR_MOTION)
     out = tmp_path / "ds"
     other = 1 if go_avoid.DEFAULT_BALL_COUNT != 1 else 3  # a count that is not the default
-    collect(out, ["go_avoid"], ["seen"], episodes=1, workers=1, progress=False, seed_base=seed, go_avoid_balls=other)
+    asked = {"go_avoid_balls": other, "go_avoid_bar": bar}
+    collect(out, ["go_avoid"], ["seen"], 1, workers=1, progress=False, seed_base=seed, **asked)
     (entry,) = load_manifest(out)
     assert entry["go_avoid_balls"] == other and go_avoid.BALL_COUNT == other
+    assert entry["go_avoid_bar"] == bar == go_avoid.BAR_MOTION
     summary = evaluate("expert", ["go_avoid"], ["seen"], 1, seed=seed, workers=1, progress=False, save=False)
     assert summary["go_avoid_balls"] == go_avoid.BALL_COUNT == go_avoid.DEFAULT_BALL_COUNT  # the default, recorded
+    assert summary["go_avoid_bar"] == go_avoid.BAR_MOTION == go_avoid.DEFAULT_BAR_MOTION
     summary = evaluate(
         "expert", ["go_avoid"], ["seen"], 1, seed=seed, workers=1, progress=False, save=False, go_avoid_balls=other
     )
@@ -227,19 +232,21 @@ def test_go_avoid_with_a_row_of_balls_is_collected_and_evaluated_as_asked(tmp_pa
     assert summary["episodes_by_variant"]["go_avoid"]["seen"] == {"rolling_ball": 1}
     with pytest.raises(SystemExit, match="go-avoid-balls"):
         evaluate("expert", ["go_avoid"], ["seen"], 1, workers=1, progress=False, save=False, go_avoid_balls=0)
+    with pytest.raises(SystemExit, match="go-avoid-bar"):
+        evaluate("expert", ["go_avoid"], ["seen"], 1, workers=1, progress=False, save=False, go_avoid_bar="wobbly")
 
 
 @pytest.mark.parametrize("module", ["tasks.collect", "tasks.evaluate", "tasks.sweep"])
-def test_a_ball_count_below_one_is_a_usage_error_before_anything_runs(module, capsys):
-    """The three CLIs share one `--go-avoid-balls` option (tasks.go_avoid.add_ball_count_argument):
-    0 or a non-integer stops argparse with a message naming the option."""
+def test_a_bad_go_avoid_option_is_a_usage_error_before_anything_runs(module, capsys):
+    """The three CLIs share `--go-avoid-balls` and `--go-avoid-bar` (tasks.go_avoid.add_go_avoid_arguments):
+    0 or a non-integer count, or an unknown bar motion, stops argparse with a message naming the option."""
     import importlib
 
     main = importlib.import_module(module).main
-    for bad in ("0", "two"):
+    for option, bad in (("--go-avoid-balls", "0"), ("--go-avoid-balls", "two"), ("--go-avoid-bar", "wobbly")):
         with pytest.raises(SystemExit) as exc:
-            main(["--go-avoid-balls", bad])
-        assert exc.value.code == 2 and "--go-avoid-balls" in capsys.readouterr().err
+            main([option, bad])
+        assert exc.value.code == 2 and option in capsys.readouterr().err
 
 
 def _is_ball(seed: int) -> bool:

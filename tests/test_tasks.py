@@ -7,7 +7,7 @@ import pytest
 from locomotion import commands as cmds
 from locomotion.policy import SHIPPED_WALKER, load_walker
 from tasks import SPLITS, TASKS, make_task
-from tasks.go_avoid import BALL_MEET_SHORT, BALL_RELEASE_TIME
+from tasks.go_avoid import BALL_MEET_SHORT, BALL_RELEASE_TIME, SPEED_WINDOW
 from tasks.loop import ExpertPlanner, run_episode
 from tasks.vocab import instruction_templates
 
@@ -206,6 +206,75 @@ def test_rolling_ball_hits_a_robot_that_walks_on(walker, monkeypatch):
             return True
 
     seed = 100001
+    expert = run_episode(make_task("go_avoid", "seen", seed=seed, walker=walker, render=False), ExpertPlanner(), seed)
+    monkeypatch.setitem(experts.EXPERTS, "go_avoid", WalkOn)
+    blind = run_episode(make_task("go_avoid", "seen", seed=seed, walker=walker, render=False), ExpertPlanner(), seed)
+    assert expert.success and blind.failure == "collision"
+
+
+def _released_bar_seed(monkeypatch) -> int:
+    """go_avoid built with the released bar from now on (restored after the test); a seed that draws a bar."""
+    import tasks.go_avoid as go_avoid
+
+    monkeypatch.setattr(go_avoid, "BAR_MOTION", go_avoid.BAR_MOTION)
+    for seed in range(100000, 100040):
+        task = make_task("go_avoid", "seen", seed, render=False)
+        task.generate(seed)
+        if task.layout["kind"] == "sliding_bar":
+            sliding = dict(task.layout)
+            break
+    else:
+        raise AssertionError("no bar in 40 seeds")
+    with pytest.raises(ValueError, match="motion"):
+        go_avoid.set_bar(motion="wobbly")
+    go_avoid.set_bar(motion="released")
+    task.generate(seed)
+    assert task.layout["kind"] == "released_bar"
+    for key in ("target", "cross_x", "obstacle_pos"):  # the rest of the episode is the sliding bar's
+        assert task.layout[key] == sliding[key]
+    assert BALL_RELEASE_TIME[0] <= task.layout["release_time"] <= BALL_RELEASE_TIME[1]
+    return seed
+
+
+@needs_walker
+def test_released_bar_rests_beside_the_path_until_due_then_crosses_once(walker, monkeypatch):
+    """The released bar rests BAR_REST left of the path (in the first frame too), is released by
+    the ball's rule, reaches the path line release_time later and rests as far on the right."""
+    from tasks.go_avoid import BAR_REST
+
+    seed = _released_bar_seed(monkeypatch)
+    task = make_task("go_avoid", "seen", seed=seed, walker=walker, render=False)
+    task.reset()
+    lay = task.layout
+    line_y = lay["obstacle_pos"][1]
+    assert task.body_pos("obstacle")[1] - line_y == pytest.approx(BAR_REST)  # before any step
+    for _ in range(5):
+        task.step(cmds.make_command("trot"))
+    pos, vel = task.obstacle_state()
+    assert pos[1] - line_y == pytest.approx(BAR_REST) and np.abs(vel).max() < 1e-6
+    assert task.bar_release_t is None
+    xy, _ = task.robot_xy_yaw()
+    teleport(task, lay["cross_x"] - BALL_MEET_SHORT - 0.05, xy[1])  # at cruise speed: due at once
+    for _ in range(SPEED_WINDOW + 2):
+        task.step(cmds.make_command("trot"))
+        if task.bar_release_t is not None:
+            break
+    t0, crossing = task.bar_release_t, lay["release_time"]
+    assert t0 is not None and task.obstacle_state()[1][1] == pytest.approx(-BAR_REST / crossing)
+    assert task._bar_pos(t0 + crossing)[1] == pytest.approx(line_y)
+    for t in (t0 + 2 * crossing, t0 + 10.0):
+        assert task._bar_pos(t)[1] == pytest.approx(line_y - BAR_REST)
+
+
+@needs_walker
+def test_released_bar_stops_the_expert_and_hits_a_robot_that_walks_on(walker, monkeypatch):
+    from tasks import experts
+
+    class WalkOn(experts.GoAvoidExpert):
+        def crossing_clear(self, *args) -> bool:
+            return True
+
+    seed = _released_bar_seed(monkeypatch)
     expert = run_episode(make_task("go_avoid", "seen", seed=seed, walker=walker, render=False), ExpertPlanner(), seed)
     monkeypatch.setitem(experts.EXPERTS, "go_avoid", WalkOn)
     blind = run_episode(make_task("go_avoid", "seen", seed=seed, walker=walker, render=False), ExpertPlanner(), seed)
