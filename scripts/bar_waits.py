@@ -24,7 +24,7 @@ import numpy as np
 from locomotion.constants import CONTROL_DT
 from tasks import make_task
 from tasks.dataset import load_manifest
-from tasks.go_avoid import bar_y, set_bar
+from tasks.go_avoid import bar_motion, bar_y, set_bar
 
 
 def wait_steps(lay: dict, t, vx, pos, bar_ys, aside: float, stand_vx: float = 0.1) -> tuple[int, int]:
@@ -50,10 +50,11 @@ def summary(per_episode: list[tuple[int, int]], aside: float) -> dict:
 def bar_waits(root: Path, aside: float = 1.2) -> dict:
     per_episode = []
     for e in load_manifest(root):
-        if e["task"] != "go_avoid" or not e.get("success"):
-            continue
+        if e["task"] != "go_avoid" or not e.get("success") or e.get("go_avoid_bar", "sliding") != "sliding":
+            continue  # (data from before the released bar record no motion: theirs slides)
         task = make_task("go_avoid", e["split"], e["seed"], render=False)
-        task.generate()  # the episode's layout, without building the scene
+        with bar_motion("sliding"):
+            task.generate()  # the episode's layout, without building the scene
         lay = task.layout
         if lay["kind"] != "sliding_bar":
             continue
@@ -103,7 +104,7 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit("--bar-amplitude and --bar-period change the bar of --simulate only (a dataset has its own)")
     if args.simulate:
         try:
-            set_bar(args.bar_amplitude, args.bar_period)
+            set_bar(args.bar_amplitude, args.bar_period, motion="sliding")  # this script studies the sliding bar
         except ValueError as exc:
             raise SystemExit(str(exc)) from None
         out = simulated_waits(args.simulate, args.aside)

@@ -33,7 +33,7 @@ import torch
 from locomotion import constants as LC
 from tasks import make_task
 from tasks.evaluate import build_planner
-from tasks.go_avoid import DEFAULT_BALL_COUNT, ball_count_arg, set_ball_release
+from tasks.go_avoid import DEFAULT_BALL_COUNT, ball_count_arg, set_ball_release, set_bar
 from tasks.latency import make_latency
 from tasks.loop import run_episode
 
@@ -139,6 +139,7 @@ def main(argv: list[str] | None = None) -> None:
 
     torch.set_num_threads(1)
     set_ball_release(count=args.ball_count)  # the seeds' draws depend on it (the episodes match the evaluation's)
+    set_bar(motion="sliding")  # the stands it measures are before the sliding bar
     robot = load_walker(None)
     report = {}
     for name in args.planners.split(","):

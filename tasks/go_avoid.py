@@ -50,6 +50,8 @@ from __future__ import annotations
 
 import argparse
 from collections import deque
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -132,6 +134,18 @@ def add_go_avoid_arguments(parser: argparse.ArgumentParser) -> None:
         default=DEFAULT_BAR_MOTION,
         help=f"go_avoid: the bar slides back and forth or is released as the ball is (default {DEFAULT_BAR_MOTION})",
     )
+
+
+@contextmanager
+def bar_motion(motion: str) -> Iterator[None]:
+    """Build go_avoid with this bar motion inside the block, as before after it (a script reading
+    data of one motion, whatever the process's)."""
+    before = BAR_MOTION
+    set_bar(motion=motion)
+    try:
+        yield
+    finally:
+        set_bar(motion=before)
 
 
 def configure(balls: int = DEFAULT_BALL_COUNT, bar: str = DEFAULT_BAR_MOTION) -> dict[str, int | str]:

@@ -189,7 +189,10 @@ def test_bar_waits_counts_the_expert_standing_before_the_bar(tmp_path):
     sys.path.insert(0, "scripts")
     from bar_waits import bar_waits
 
-    seed = next(s for s in range(100) if go_avoid_obstacle(s) == "sliding_bar")
+    from tasks.go_avoid import bar_motion
+
+    with bar_motion("sliding"):  # bar_waits reads sliding-bar data under any default
+        seed = next(s for s in range(100) if go_avoid_obstacle(s) == "sliding_bar")
     path = fake_episode(tmp_path, "go_avoid", seed, steps=200)  # commands: vx = step index, position 0
     with np.load(path) as z:
         arrays = {k: z[k] for k in z.files if k != "meta"}

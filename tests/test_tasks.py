@@ -216,7 +216,7 @@ def _released_bar_seed(monkeypatch) -> int:
     """go_avoid built with the released bar from now on (restored after the test); a seed that draws a bar."""
     import tasks.go_avoid as go_avoid
 
-    monkeypatch.setattr(go_avoid, "BAR_MOTION", go_avoid.BAR_MOTION)
+    monkeypatch.setattr(go_avoid, "BAR_MOTION", "sliding")  # restored after the test
     for seed in range(100000, 100040):
         task = make_task("go_avoid", "seen", seed, render=False)
         task.generate(seed)
@@ -300,6 +300,7 @@ def test_sliding_bar_sweeps_as_its_constants_say(monkeypatch):
 
     monkeypatch.setattr(go_avoid, "BAR_AMPLITUDE", go_avoid.BAR_AMPLITUDE)  # restored after the test
     monkeypatch.setattr(go_avoid, "BAR_PERIOD", go_avoid.BAR_PERIOD)
+    monkeypatch.setattr(go_avoid, "BAR_MOTION", "sliding")
     with pytest.raises(ValueError, match="amplitude"):
         go_avoid.set_bar(amplitude=0.0)
     with pytest.raises(ValueError, match="period"):
@@ -514,10 +515,13 @@ def test_a_row_of_balls_rolls_one_drawn_per_episode(walker, monkeypatch):
     assert np.allclose(task.world.data.xpos[rest], before)
 
 
-def test_obstacle_view_finds_the_block_leaving_the_view_and_the_experts_stand_off(walker, load_script):
+def test_obstacle_view_finds_the_block_leaving_the_view_and_the_experts_stand_off(walker, load_script, monkeypatch):
     """scripts/obstacle_view.py: a point ahead of the head camera is in view, one behind is not;
     the expert passes a static block's last stretch with the block out of view and stands
     before the sliding bar at its stand-off, not at the lane."""
+    import tasks.go_avoid as go_avoid
+
+    monkeypatch.setattr(go_avoid, "BAR_MOTION", "sliding")  # the script's main sets it so too
     view = load_script("obstacle_view")
     from tasks.evaluate import build_planner
 
