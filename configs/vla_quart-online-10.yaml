@@ -24,9 +24,10 @@
 #   text_encoder minilm+colour, colour_synonyms, colour_match: the named colour's RGB and a map of where
 #   the image shows it, so that four training colours carry over to unseen ones ("A colour map").
 # - steps 13000 within max_minutes 45 ("Training longer"). The shipped vla/assets/quart-online-10.pt is
-#   this file on a CPU without bf16 units, where the budget stopped it at step 11850 ("The row of balls by
-#   default"); on an Intel Xeon with AMX all 13000 steps take 27 min ("Both planners on their whole
-#   recipes"). configs/vla_quart.yaml trains the baseline with the same recipe.
+#   this file as it is on the data of go_avoid's released bar, on an Intel Xeon with AMX (bf16): all 13000
+#   steps in 29.0 min, the best validation step 10000 exported ("The released bar by default"); on a CPU
+#   without bf16 units the budget stopped the same recipe at step 11850 ("The row of balls by default").
+#   configs/vla_quart.yaml trains the baseline with the same recipe.
 model:
   variant: quart-online-10
   hidden: 256
@@ -57,7 +58,7 @@ train:
   colour_synonyms: 0.5
   hue_share: 0.5
   hue_tasks: [crawl]
-  precision: auto  # bf16 where the CPU / GPU has fast bf16, else fp32 (the shipped run: fp32)
+  precision: auto  # bf16 where the CPU / GPU has fast bf16, else fp32 (the shipped run: bf16)
   steps: 13000
   batch_size: 64
   eval_every: 500

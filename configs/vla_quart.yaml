@@ -23,8 +23,9 @@
 #   steps; the baseline is trained for the latency it runs under, as quart-online-10 is for its own.
 # - no stop head and no colour inputs (quart-online-10 has them).
 # - steps 11000 within max_minutes 45 ("The baseline given its whole budget"). The shipped vla/assets/quart.pt
-#   is this file on a CPU without bf16 units, where the budget stopped it at step 8540 ("The row of balls
-#   by default"); on an Intel Xeon with AMX all 11000 steps take 40.4 min ("quart on its whole recipe").
+#   is this file as it is on the data of go_avoid's released bar, on an Intel Xeon with AMX (bf16): all 11000
+#   steps in 39.6 min, step 11000 exported ("The released bar by default"); on a CPU without bf16 units the
+#   budget stopped the same recipe at step 8540 ("The row of balls by default").
 model:
   variant: quart
   hidden: 256
@@ -51,7 +52,7 @@ train:
   ema_decay: 0.999
   hue_share: 0.5
   hue_tasks: [crawl]
-  precision: auto  # bf16 where the CPU / GPU has fast bf16, else fp32 (the shipped run: fp32)
+  precision: auto  # bf16 where the CPU / GPU has fast bf16, else fp32 (the shipped run: bf16)
   steps: 11000
   batch_size: 64
   eval_every: 500

@@ -23,8 +23,9 @@ a stop, the robot keeps standing for a drawn 0 to S seconds while the label alre
 ``--go-avoid-balls K`` collects go_avoid with a row of K look-alike balls of which a drawn
 one rolls (`tasks.go_avoid.set_ball_release`; default 3, the shipped planners' data; 1: the one ball
 of the earlier sessions); the
-go_avoid episodes record it as ``go_avoid_balls``. ``--go-avoid-bar sliding|released`` picks
-the bar's motion (`tasks.go_avoid.set_bar`), recorded as ``go_avoid_bar``.
+go_avoid episodes record it as ``go_avoid_balls``. ``--go-avoid-bar released|sliding`` picks
+the bar's motion (`tasks.go_avoid.set_bar`; default released, the shipped planners' data),
+recorded as ``go_avoid_bar``.
 """
 
 from __future__ import annotations

@@ -13,8 +13,9 @@ comma list of planners each is evaluated on the same episodes and a comparison t
 planner) is printed and saved as `compare_<latency>.md`. `--go-avoid-balls K` evaluates
 go_avoid with a row of K look-alike balls of which a drawn one rolls (default 3: the row
 the shipped planners were trained on; 1: the one ball of the earlier sessions;
-`tasks.go_avoid.set_ball_release`); `--go-avoid-bar sliding|released` its bar's motion
-(`tasks.go_avoid.set_bar`). Every result records both.
+`tasks.go_avoid.set_ball_release`); `--go-avoid-bar released|sliding` its bar's motion
+(default released: what the shipped quart-online-10 and quart were trained on; sliding: the
+bar of the earlier sessions; `tasks.go_avoid.set_bar`). Every result records both.
 """
 
 from __future__ import annotations

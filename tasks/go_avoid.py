@@ -27,13 +27,15 @@ tests anticipation more than reaction. So since the thirtieth session the scene 
 `DEFAULT_BALL_COUNT` (3) look-alike balls beside the path of which a drawn one rolls, so that
 where it rolls is not in the frame (`set_ball_release(count=1)`, `--go-avoid-balls 1`: the one
 ball of the earlier sessions); the shipped planners were trained on the row.
-The released bar (`set_bar(motion="released")`, `--go-avoid-bar released`; BENCHMARKS.md "A
-released bar, trained on", "The released bar built in"): the sliding bar sweeps back and
-forth, so a planner trained on latency-shifted labels learns to foresee it and the learned
-quart passed as many sliding bars as quart-online-10. Released by the ball's rule (its own
-release time drawn per episode, nothing in the scene showing it), the bar rests `BAR_REST`
-beside the path, crosses the path line `release_time` after its release and rests as far on
-the other side: only seeing it move tells when.
+The bar (since the thirty-eighth session released by default, `set_bar(motion="released")`,
+`--go-avoid-bar released`; `--go-avoid-bar sliding` gives the bar of the earlier sessions;
+BENCHMARKS.md "A released bar, trained on", "The released bar by default"): the sliding bar
+sweeps back and forth, so a planner trained on latency-shifted labels learns to foresee it,
+and the learned quart passed as many sliding bars as quart-online-10. The released bar rests
+`BAR_REST` beside the path and is released by the ball's rule (its own release time drawn per
+episode, nothing in the scene showing it); it crosses the path line `release_time` after its
+release and rests as far on the other side: only seeing it move tells when. The shipped
+quart-online-10 and quart were trained on it.
 Why this form (since 2026-12-16, seventeenth session; BENCHMARKS.md, "A ball released on
 time to reach"): the sixteenth session's ball was released at a distance drawn from
 1.0-1.4 m, which left a robot at cruise speed 0.7-1.3 s to stop: enough for quart's 0.5 s
@@ -79,7 +81,7 @@ BAR_HALF = (0.1, 0.5, 0.15)
 BAR_AMPLITUDE = 2.0  # m: the bar's centre sweeps this far to either side of the path
 BAR_PERIOD = (5.0, 7.0)  # s per back-and-forth sweep, drawn per episode
 BAR_MOTIONS = ("sliding", "released")
-DEFAULT_BAR_MOTION = "sliding"  # the CLIs' default
+DEFAULT_BAR_MOTION = "released"  # the CLIs' default since the thirty-eighth session (2026-12-20)
 BAR_MOTION = DEFAULT_BAR_MOTION  # as built in this process: `set_bar(motion=...)`
 BAR_REST = 1.2  # m: the released bar's centre rests this far left of the path line, and as far right once crossed
 BAR_RELEASE_STREAM = 77  # the released bar's release time: rng([seed, 77]), every other draw the sliding bar's
