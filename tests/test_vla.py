@@ -2,10 +2,10 @@ import json
 import os
 import subprocess
 import sys
-import time
 from collections import defaultdict
 from dataclasses import asdict
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -1134,19 +1134,22 @@ def test_inference_kernels_give_the_same_answers_and_tuning_keeps_the_quickest(m
 
     quickest = InferenceKernels(few_rows_transposed=False, onednn_convs=True)
     act_raw = planner.act_raw
+    clock = [0.0]  # tune_kernels reads this clock: each answer under `quickest` takes 1 ms, under the others 11
 
     def slow_unless_quickest(*args):
-        if model.kernels != quickest:
-            time.sleep(0.01)
+        clock[0] += 0.001 if model.kernels == quickest else 0.011
         return act_raw(*args)
 
+    import vla.planner
+
     monkeypatch.setattr(planner, "act_raw", slow_unless_quickest)
+    monkeypatch.setattr(vla.planner, "time", SimpleNamespace(perf_counter=lambda: clock[0]))
     tuning = planner.tune_kernels(rounds=2, answers=2)
     assert model.kernels == quickest and tuning["kernels"] == asdict(quickest)
     medians = tuning["median_ms"]
     others = [m for label, m in medians.items() if label != quickest.label]
     assert quickest.label == "few_rows_linear+onednn_convs"
-    assert len(others) == 3 and all(medians[quickest.label] + 5.0 < m for m in others)
+    assert medians[quickest.label] == pytest.approx(1.0) and others == pytest.approx([11.0] * 3)
 
 
 def test_fused_prefix_is_one_row_that_carries_image_instruction_and_proprio():
