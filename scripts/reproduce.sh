@@ -24,8 +24,8 @@ fi
 
 # expert demonstrations: 6 tasks x 100 seeds, seen split (~5 min)
 python -m tasks.collect --out data/quard --tasks all --splits seen --episodes 100 --workers 2 --json
-# DART-style recovery data (expert + correlated velocity noise, clean labels), used by
-# configs/vla_quart-online-10.yaml (train.extra_data) and the experiment presets (~12 min)
+# DART-style recovery data (expert + correlated velocity noise, clean labels), used by every
+# planner config (train.extra_data) and the experiment presets (~12 min)
 python -m tasks.collect --out data/quard_dart --tasks all --splits seen --episodes 300 --noise 0.8 --seed-base 1000 --workers 2 --json
 
 # ACD tokenizers (~6 + 6 + 40 min)
@@ -34,9 +34,9 @@ for n in 1 5 10; do
 done
 python -m acd.bench --json
 
-# planners on one backbone (~20-25 min each at 2 threads; quart-online-5: 2500 steps of
-# first-turn pre-training + 4000 steps on both datasets, ~20 min; quart and quart-online-10:
-# 11000 and 13000 steps under bf16 autocast within the 45-min budget, ~42-45 and ~34-37 min)
+# planners on one backbone, one recipe, both datasets (2500 steps of first-turn pre-training, then
+# under bf16 autocast within the 45-min budget: quart 11000 steps, ~40 min; quart-online-1, -5 and
+# -10 13000 steps each, 25-29 min on an Intel Xeon with AMX, thirty-eighth and thirty-ninth sessions)
 for v in quart quart-online-1 quart-online-5 quart-online-10; do
   python -m vla.train --config "configs/vla_${v}.yaml"
 done
