@@ -14,7 +14,7 @@ planner) is printed and saved as `compare_<latency>.md`. `--go-avoid-balls K` ev
 go_avoid with a row of K look-alike balls of which a drawn one rolls (default 3: the row
 the shipped planners were trained on; 1: the one ball of the earlier sessions;
 `tasks.go_avoid.set_ball_release`); `--go-avoid-bar released|sliding` its bar's motion
-(default released: what the shipped quart-online-10 and quart were trained on; sliding: the
+(default released: what the shipped planners were trained on; sliding: the
 bar of the earlier sessions; `tasks.go_avoid.set_bar`). Every result records both.
 """
 
