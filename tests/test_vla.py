@@ -752,6 +752,11 @@ def test_bench_scores_a_shifted_planner_against_its_own_labels(tmp_path):
     assert episode_split(str(tmp_path), 0.15, 0)[1] != episode_split(str(tmp_path), 0.15, 3)[1]
     planner.info = {"seed": 3, "val_fraction": 0.15}
     assert validation_scores(planner, str(tmp_path), 64)["val_command_mae"] != plain["val_command_mae"]
+    # 0 (the bench's default) scores every held-out frame: here fewer than 64, so the same figure as 64,
+    # and not that of a 5-frame sample
+    planner.info = {}
+    every = validation_scores(planner, str(tmp_path))["val_command_mae"]
+    assert every == plain["val_command_mae"] != validation_scores(planner, str(tmp_path), 5)["val_command_mae"]
 
 
 def test_instruction_swap_draws_another_tasks_text_only_when_augmenting(tmp_path):

@@ -12,7 +12,8 @@ conditions) with
 10 queries, each block's two medians measured back to back, the spread that the machine's
 drift puts on the one figure) and the checkpoint's validation decoded-command MAE. With the
 dataset present (`--data`, default data/quard) the shipped planners are also scored on
-the held-out episodes of training: `val_command_mae` (over each variant's whole chunk)
+the held-out episodes of training (all their frames; `--val-samples N`: N spread evenly over
+them): `val_command_mae` (over each variant's whole chunk)
 and `val_first_command_mae` (the first command only: the same horizon for every variant),
 both against the labels the planner was trained on (`target_shift_steps` after the frame),
 and the same against the unshifted commands (`val_command_mae_unshifted`, ...);
@@ -205,8 +206,11 @@ def first_turn_agreement(planner: Planner, seeds: int, seed0: int = 100000, min_
     }
 
 
-def validation_scores(planner: Planner, data_root: str, max_samples: int) -> dict:
-    """Decoded-command MAE of a trained planner on the training run's held-out episodes.
+def validation_scores(planner: Planner, data_root: str, max_samples: int = 0) -> dict:
+    """Decoded-command MAE of a trained planner on the training run's held-out episodes:
+    `max_samples` frames spread evenly over them (0: every one; a 2,048-frame sample put
+    quart-online-10 0.6% behind quart where all 24,003 frames put it 2.2% behind, BENCHMARKS.md
+    "Every chunk length on one recipe").
 
     `val_command_mae` scores the labels the planner was trained on (its checkpoint's
     `target_shift_steps`: the commands from that many steps after the frame);
@@ -230,7 +234,8 @@ def validation_scores(planner: Planner, data_root: str, max_samples: int) -> dic
             target_shift=s,
             previous_frame_steps=planner.model.cfg.previous_frame_steps,
         )
-        scores[s] = evaluate(planner.model, data, planner.vocab, planner.device, max_samples=max_samples)
+        frames = max_samples if max_samples > 0 else len(data)
+        scores[s] = evaluate(planner.model, data, planner.vocab, planner.device, max_samples=frames)
     out: dict = {"target_shift_steps": shift}
     for key, s in (("", shift), ("_unshifted", 0)):
         for name in ("command_mae", "first_command_mae", "command_mae_per_dim", "command_mae_per_task"):
@@ -248,7 +253,9 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("--variants", default=",".join(VARIANTS), help="variant names or planner .pt files")
     parser.add_argument("--data", default="data/quard", help="dataset for the validation MAE (skipped if absent)")
-    parser.add_argument("--val-samples", type=int, default=2048)
+    parser.add_argument(
+        "--val-samples", type=int, default=0, help="held-out frames for the validation MAE (default 0: all of them)"
+    )
     parser.add_argument("--turn-seeds", type=int, default=20, help="episodes per task for first_turn_agreement")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
