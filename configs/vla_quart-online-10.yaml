@@ -23,11 +23,13 @@
 # - stop_head: the chunk's terminate flags come from a head on the BOS output ("A stop head");
 #   text_encoder minilm+colour, colour_synonyms, colour_match: the named colour's RGB and a map of where
 #   the image shows it, so that four training colours carry over to unseen ones ("A colour map").
-# - steps 13000 within max_minutes 45 ("Training longer"). The shipped vla/assets/quart-online-10.pt is
-#   this file as it is on the data of go_avoid's released bar, on an Intel Xeon with AMX (bf16): all 13000
-#   steps in 29.0 min, the best validation step 10000 exported ("The released bar by default"); on a CPU
-#   without bf16 units the budget stopped the same recipe at step 11850 ("The row of balls by default").
-#   configs/vla_quart.yaml trains the baseline with the same recipe.
+# - steps 18000 within max_minutes 45 ("Training longer", "quart-online-10 on 18000 steps"): on an Intel Xeon
+#   with AMX (bf16) all 18000 steps take 37.8 min; on a CPU without bf16 units (fp32) the budget stops the run
+#   near step 11800, before its cosine schedule ends. The shipped vla/assets/quart-online-10.pt is such a
+#   run: this file as it is, on the data of go_avoid's released bar, on an AMD EPYC (fp32), stopped by the
+#   budget at step 11784, the best validation step 11500 exported (fortieth session). Until then 13000
+#   steps ("The released bar by default"), as configs/vla_quart-online-5.yaml and -1 still run.
+#   configs/vla_quart.yaml trains the baseline with the same recipe (11000 steps: its steps are dearer).
 model:
   variant: quart-online-10
   hidden: 256
@@ -59,7 +61,7 @@ train:
   hue_share: 0.5
   hue_tasks: [crawl]
   precision: auto  # bf16 where the CPU / GPU has fast bf16, else fp32 (the shipped run: bf16)
-  steps: 13000
+  steps: 18000
   batch_size: 64
   eval_every: 500
   max_minutes: 45.0
