@@ -5,6 +5,8 @@
 # differ in their action vocabulary alone; but for the labels' shift: 2 ACD tokens take
 # 0.05 + 2 x 0.0375 = 0.125 s under fuyu-8b, which the closed loop tells the planner as 7 control steps
 # (the first step at or after the answer's arrival, `Planner.expect_latency`), so target_shift_steps 7.
+# And for its steps: 13000, quart-online-10's until the fortieth session (2026-12-22), when its config went to
+# 18000 (BENCHMARKS.md, "quart-online-10 on 18000 steps, released"); this variant was not retrained at 18000.
 model:
   variant: quart-online-5
   hidden: 256

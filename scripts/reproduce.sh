@@ -9,7 +9,8 @@
 # learned planners take 3-7 s per episode under fuyu-8b, and 12-30 s without latency,
 # where they are re-queried at every 50 Hz step). Measured on a quicker 2-core CPU (an Intel Xeon with
 # AMX, 2026-12-20; BENCHMARKS.md, "Both planners on their whole recipes" and "quart on its whole recipe"):
-# the quart-online-10 and quart trainings 27 and 40 min, their 900 fuyu-8b episodes each 9.4 and 8.4 min,
+# the quart-online-10 (then 13000 steps; 18000 since 2026-12-22: 38 min there) and quart trainings 27 and 40 min,
+# their 900 fuyu-8b episodes each 9.4 and 8.4 min,
 # the two collections 5 and 15 min. Every training step checkpoints and resumes: rerun a step with `--resume`
 # after an interruption. Trained artefacts are exported over the shipped ones in
 # locomotion/assets, acd/assets and vla/assets; `git checkout -- '*/assets'` restores them.
@@ -35,8 +36,9 @@ done
 python -m acd.bench --json
 
 # planners on one backbone, one recipe, both datasets (2500 steps of first-turn pre-training, then
-# under bf16 autocast within the 45-min budget: quart 11000 steps, ~40 min; quart-online-1, -5 and
-# -10 13000 steps each, 25-29 min on an Intel Xeon with AMX, thirty-eighth and thirty-ninth sessions)
+# under bf16 autocast within the 45-min budget: quart 11000 steps, ~40 min; quart-online-1 and -5
+# 13000 steps each, 25-27 min; quart-online-10 18000 steps, 38 min, on an Intel Xeon with AMX, thirty-eighth
+# and thirty-ninth sessions; in fp32 on an AMD EPYC the budget stopped quart-online-10 at step 11784, fortieth)
 for v in quart quart-online-1 quart-online-5 quart-online-10; do
   python -m vla.train --config "configs/vla_${v}.yaml"
 done
