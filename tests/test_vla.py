@@ -480,6 +480,9 @@ def test_shipped_planner_matches_its_config(variant):
     assert asdict(planner.model.cfg) == asdict(cfg.model)
     assert planner.info.get("target_shift_steps", 0) == cfg.train.target_shift_steps
     assert planner.info.get("random_shift_share", 0.0) == cfg.train.random_shift_share
+    # the recipe's length and weight average too: a config edited without retraining is caught here
+    assert planner.info.get("steps") == cfg.train.steps
+    assert planner.info.get("ema_decay", 0.0) == cfg.train.ema_decay
 
 
 def test_train_tasks_filter_is_checked_and_applied(tmp_path):
