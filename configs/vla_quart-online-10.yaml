@@ -60,7 +60,7 @@ train:
   colour_synonyms: 0.5
   hue_share: 0.5
   hue_tasks: [crawl]
-  precision: auto  # bf16 where the CPU / GPU has fast bf16, else fp32 (the shipped run: bf16)
+  precision: auto  # bf16 where the CPU / GPU has fast bf16, else fp32 (the shipped run: fp32, an AMD EPYC)
   steps: 18000
   batch_size: 64
   eval_every: 500
