@@ -338,6 +338,51 @@ def test_a_run_cut_by_its_budget_keeps_its_last_step_and_resumes(tmp_path, monke
     assert torch.load(run / "checkpoint.pt", weights_only=True)["step"] == 8
 
 
+def test_fitted_schedule_takes_the_steps_the_budget_left_holds_at_the_pace_so_far():
+    from vla.train import BUDGET_MARGIN, fitted_schedule_steps
+
+    # 100 steps in 50 s of the loop, 80 s of 600 spent: (600 * 0.97 - 80) / 0.5 = 1004 more
+    assert fitted_schedule_steps(100, 100, 50.0, 80.0, 600.0, 5000) == 100 + int((600 * (1 - BUDGET_MARGIN) - 80) / 0.5)
+    assert fitted_schedule_steps(100, 100, 50.0, 80.0, 600.0, 700) == 700  # the recipe's steps fit: unchanged
+    assert fitted_schedule_steps(100, 100, 50.0, 700.0, 600.0, 5000) == 100  # spent: never below the step
+    assert fitted_schedule_steps(300, 100, 50.0, 80.0, 600.0, 5000) == 300 + 1004  # resumed: this process's pace
+    assert fitted_schedule_steps(0, 0, 0.0, 0.0, 600.0, 5000) == 5000  # no pace yet
+
+
+def test_a_schedule_fitted_to_the_budget_ends_its_cosine_before_the_budget(tmp_path, monkeypatch, capsys):
+    """With a clock at 1 s per training step, a 1-min budget holds 58 of the recipe's 1000 steps:
+    the run validates, exports and checkpoints step 58, its last learning rate near 0, and
+    is not cut by the budget; --resume then has nothing left to do."""
+    import types
+
+    import vla.train as vt
+
+    make_fake_dataset(tmp_path / "ds")
+    taken = [0]
+    real_loss = vt.batch_loss
+
+    def counted_loss(*args, **kwargs):
+        taken[0] += 1
+        return real_loss(*args, **kwargs)
+
+    monkeypatch.setattr(vt, "batch_loss", counted_loss)
+    monkeypatch.setattr(vt, "time", types.SimpleNamespace(time=lambda: float(taken[0])))
+    over = [f"train.data={tmp_path / 'ds'}", f"train.log_root={tmp_path}", "train.steps=1000", "train.eval_every=10"]
+    over += ["train.max_minutes=1.0", "train.fit_to_budget=true"]
+    run = vt.train(load_config(vt.VLARunConfig, "configs/vla_quick.yaml", over))
+    out = capsys.readouterr().out
+    assert "time budget reached" not in out and "over 58 of train.steps 1000" in out
+    blob = torch.load(run / "checkpoint.pt", weights_only=True)
+    assert blob["step"] == 58 and blob["schedule_steps"] == 58
+    cfg = load_config(vt.VLARunConfig, "configs/vla_quick.yaml", over)
+    assert vt.lr_at(57, cfg.train, 58) < 1e-3 * cfg.train.lr < vt.lr_at(57, cfg.train)
+    info = load_planner(run / "planner.pt").info
+    assert info["steps"] == 1000 and info["fit_to_budget"] is True and info["schedule_steps"] <= 1000
+    vt.train(cfg, resume=True)
+    assert "nothing to do" in capsys.readouterr().out
+    assert torch.load(run / "checkpoint.pt", weights_only=True)["step"] == 58
+
+
 def build_quick_model(cfg):
     from vla.planner import build
 
@@ -363,10 +408,12 @@ def test_ddp_two_cpu_processes(tmp_path):
         f"train.log_root={tmp_path}",
         "train.steps=4",
         "train.eval_every=2",
+        "train.fit_to_budget=true",  # rank 0's fitted schedule reaches every rank
     ]
     res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-3000:]
     assert (tmp_path / "vla_quick" / "planner.pt").exists()
+    assert torch.load(tmp_path / "vla_quick" / "checkpoint.pt", weights_only=True)["schedule_steps"] == 4
 
 
 def test_colour_prior_appends_the_named_colour():

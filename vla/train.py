@@ -75,6 +75,13 @@ class VLATrainCfg(RunCfg):
     # loop stops when it is spent (checkpoint kept, best step exported)
     max_minutes: float = 45.0
     steps: int = 3000
+    # true: at every validation the cosine schedule's length is refitted to the steps that the
+    # budget left holds at the main loop's pace so far (validations included), at most `steps`.
+    # Why: where a CPU is too slow for `steps` (no bf16 units), the budget cut the cosine at two
+    # thirds, the learning rate still a quarter of its peak (BENCHMARKS.md, "A schedule fitted to
+    # the budget"); fitted, the run ends its schedule on any machine. Where `steps` fit, nothing
+    # changes. The fitted length is kept in the checkpoint (--resume) and the export's info.
+    fit_to_budget: bool = False
     batch_size: int = 64
     lr: float = 5e-4
     weight_decay: float = 0.01
@@ -345,11 +352,42 @@ def batch_loss(net, b: dict, tc: VLATrainCfg, model_cfg: VLAConfig, device) -> t
     return loss, logits, parts
 
 
-def lr_at(step: int, cfg: VLATrainCfg) -> float:
+def lr_at(step: int, cfg: VLATrainCfg, schedule_steps: int | None = None) -> float:
+    """Warm-up, then cosine decay to 0 at `schedule_steps` (the recipe's `cfg.steps` unless fitted)."""
+    total = cfg.steps if schedule_steps is None else schedule_steps
     if step < cfg.warmup_steps:
         return cfg.lr * (step + 1) / cfg.warmup_steps
-    progress = (step - cfg.warmup_steps) / max(1, cfg.steps - cfg.warmup_steps)
+    progress = (step - cfg.warmup_steps) / max(1, total - cfg.warmup_steps)
     return cfg.lr * 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
+
+
+# the share of the budget a fitted schedule leaves unplanned: the pace's noise, the last validation
+BUDGET_MARGIN = 0.03
+
+
+def fitted_schedule_steps(
+    step: int, loop_steps: int, loop_seconds: float, spent_seconds: float, budget_seconds: float, recipe_steps: int
+) -> int:
+    """The steps a cosine schedule fitted to the budget runs over (`train.fit_to_budget`).
+
+    `loop_steps` took `loop_seconds` in this process's main loop (their validations included),
+    `spent_seconds` of `budget_seconds` are gone (data loading and pre-training included). The
+    steps the rest of the budget holds at that pace, less `BUDGET_MARGIN` of it, are added to
+    `step`; never beyond `recipe_steps` nor below `step`."""
+    if loop_steps <= 0 or loop_seconds <= 0:
+        return recipe_steps
+    left = budget_seconds * (1.0 - BUDGET_MARGIN) - spent_seconds
+    more = max(0, int(left / (loop_seconds / loop_steps)))
+    return max(step, min(recipe_steps, step + more))
+
+
+def agree_on(value: int, device: torch.device, world: int) -> int:
+    """Rank 0's `value` on every rank (the schedule's length: every rank must step the same)."""
+    if world == 1:
+        return value
+    flag = torch.tensor([float(value)], device=device)
+    dist.broadcast(flag, src=0)
+    return int(flag.item())
 
 
 def out_of_time(started: float, budget_minutes: float, device: torch.device, world: int) -> bool:
@@ -409,10 +447,13 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
         )
     opt = adamw(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     step, best, elapsed0 = 0, math.inf, 0.0
+    schedule_steps = tc.steps  # the cosine's length: refitted at each validation with train.fit_to_budget
     ckpt = run / "checkpoint.pt"
     if resume:
         blob = load_resume_checkpoint(run, model, opt, device)
         step, best, elapsed0 = blob["step"], blob["best"], blob["elapsed"]
+        if tc.fit_to_budget:
+            schedule_steps = min(tc.steps, int(blob.get("schedule_steps", tc.steps)))
         if blob.get("vocab_fingerprint", vocab.fingerprint()) != vocab.fingerprint():
             # other tokens under the same shapes (another train.tokenizer, a swapped asset)
             raise CheckpointError(
@@ -433,7 +474,7 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
     net = torch.nn.parallel.DistributedDataParallel(model, find_unused_parameters=unused) if world > 1 else model
     gen = torch.Generator().manual_seed(tc.seed * 1000 + rank + step)
     rng = np.random.default_rng(tc.seed * 1000 + rank + step)
-    bar = tqdm(total=tc.steps, initial=step, desc=cfg.model.variant, disable=rank != 0)
+    bar = tqdm(total=schedule_steps, initial=step, desc=cfg.model.variant, disable=rank != 0)
     swap = {"swap_share": tc.instruction_swap, "swap_tasks": tc.instruction_swap_tasks}  # instruction swapping
     swap.update(shift_share=tc.random_shift_share, shift_max=cfg.model.latency_input_steps)  # random label shifts
     swap.update(synonym_share=tc.colour_synonyms)  # colour names varied
@@ -442,21 +483,25 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
     def save_checkpoint() -> None:
         extra = {"ema": ema.state_dict()} if ema is not None else {}
         extra["vocab_fingerprint"] = vocab.fingerprint()  # --resume refuses other tokens
+        extra["schedule_steps"] = schedule_steps
         save_resume_checkpoint(ckpt, model, opt, best, elapsed0 + time.time() - t0, step=step, **extra)
 
-    while step < tc.steps:
+    if resume and step >= schedule_steps and rank == 0:
+        print(f"--resume: nothing to do, the run ended its schedule at step {step} (train.steps: {tc.steps})")
+    loop_start, loop_step0 = time.time(), step  # the main loop's pace, for train.fit_to_budget
+    while step < schedule_steps:
         if out_of_time(t0 - elapsed0, tc.max_minutes, device, world):
             if rank == 0:
                 if step > 0:
                     save_checkpoint()  # the steps since the last validation are kept for --resume
                 print(
-                    f"time budget reached ({tc.max_minutes} min) at step {step} of {tc.steps}: the export is "
+                    f"time budget reached ({tc.max_minutes} min) at step {step} of {schedule_steps}: the export is "
                     f"the best validated step so far; to finish, run the same command with --resume and a "
                     f"larger train.max_minutes"
                 )
             break
         for g in opt.param_groups:
-            g["lr"] = lr_at(step, tc)
+            g["lr"] = lr_at(step, tc, schedule_steps)
         idx = sample_batch(rng, len(train_data), tc.batch_size, starts, tc.start_share)
         b = train_data.batch(idx, device, augment=tc.augment, gen=gen, **swap)
         loss, logits, parts = batch_loss(net, b, tc, cfg.model, device)
@@ -476,7 +521,7 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
             for name, part in parts.items():
                 writer.add_scalar(f"train/{name}", part.item(), step)
             bar.set_postfix(loss=f"{loss.item():.3f}", acc=f"{acc:.2f}")
-        if step % tc.eval_every == 0 or step == tc.steps:
+        if step % tc.eval_every == 0 or step == schedule_steps:
             if rank == 0:
                 metrics = evaluate(scored, val_data, vocab, device)
                 for k, v in metrics.items():
@@ -491,6 +536,8 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
                 info = {
                     "step": step,
                     "steps": tc.steps,  # the recipe's: a run cut by max_minutes exports a step below it
+                    "schedule_steps": schedule_steps,  # the cosine's length as planned at this step
+                    "fit_to_budget": tc.fit_to_budget,
                     "val": metrics,
                     "params": params,
                     "train_samples": len(train_data),
@@ -510,6 +557,20 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
                 if metrics["command_mae"] < best:
                     best = metrics["command_mae"]
                     save_planner(run / "planner.pt", scored, info, vocab=vocab)
+            if tc.fit_to_budget and step < schedule_steps:  # the pace so far includes this validation
+                fitted = fitted_schedule_steps(
+                    step,
+                    step - loop_step0,
+                    time.time() - loop_start,
+                    elapsed0 + time.time() - t0,
+                    tc.max_minutes * 60,
+                    tc.steps,
+                )
+                schedule_steps = agree_on(fitted, device, world)
+                bar.total = schedule_steps
+                if writer is not None:
+                    writer.add_scalar("train/schedule_steps", schedule_steps, step)
+            if rank == 0:
                 save_checkpoint()
             if world > 1:
                 dist.barrier()
@@ -517,6 +578,8 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
     if rank == 0:
         if writer is not None:
             writer.close()
+        if schedule_steps < tc.steps:
+            print(f"train.fit_to_budget: the cosine schedule ran over {schedule_steps} of train.steps {tc.steps}")
         if tc.export and (run / "planner.pt").exists():
             Path(tc.export).parent.mkdir(parents=True, exist_ok=True)
             Path(tc.export).write_bytes((run / "planner.pt").read_bytes())
