@@ -77,10 +77,11 @@ class VLATrainCfg(RunCfg):
     steps: int = 3000
     # true: at every validation the cosine schedule's length is refitted to the steps that the
     # budget left holds at the main loop's pace so far (validations included), at most `steps`.
-    # Why: where a CPU is too slow for `steps` (no bf16 units), the budget cut the cosine at two
-    # thirds, the learning rate still a quarter of its peak (BENCHMARKS.md, "A schedule fitted to
-    # the budget"); fitted, the run ends its schedule on any machine. Where `steps` fit, nothing
-    # changes. The fitted length is kept in the checkpoint (--resume) and the export's info.
+    # Why: where a CPU is too slow for `steps` (no bf16 units), the budget cuts the cosine midway;
+    # fitted, the run ends its schedule on any machine. Where `steps` fit, nothing changes. Off in
+    # the shipped configs: on quart-online-10's recipe (with a weight average) the fitted run was
+    # 3.4% worse than the cut one on the same CPU (BENCHMARKS.md, "A schedule fitted to the
+    # budget"). The fitted length is kept in the checkpoint (--resume) and the export's info.
     fit_to_budget: bool = False
     batch_size: int = 64
     lr: float = 5e-4
