@@ -383,7 +383,8 @@ def fitted_schedule_steps(
 
 
 def agree_on(value: int, device: torch.device, world: int) -> int:
-    """Rank 0's `value` on every rank (the schedule's length: every rank must step the same)."""
+    """Rank 0's `value` on every rank (the schedule's length, the budget's end: every rank must
+    step the same)."""
     if world == 1:
         return value
     flag = torch.tensor([float(value)], device=device)
@@ -394,12 +395,7 @@ def agree_on(value: int, device: torch.device, world: int) -> int:
 def out_of_time(started: float, budget_minutes: float, device: torch.device, world: int) -> bool:
     """Whether the run's wall-clock budget is spent. Under DDP every rank takes rank 0's answer:
     a rank that stopped alone would leave the others waiting in the gradient all-reduce."""
-    spent = time.time() - started > budget_minutes * 60
-    if world == 1:
-        return spent
-    flag = torch.tensor([float(spent)], device=device)
-    dist.broadcast(flag, src=0)
-    return bool(flag.item())
+    return bool(agree_on(int(time.time() - started > budget_minutes * 60), device, world))
 
 
 def train(cfg: VLARunConfig, resume: bool = False) -> Path:
