@@ -70,19 +70,17 @@ def _conv_stack(c_in: int, hidden: int, c_out: int, layers: int, kernel: int) ->
 
 
 def _conv_as_product(h: torch.Tensor, conv: nn.Conv1d) -> torch.Tensor:
-    """[B, C, L] -> [B, O, L - k + 1]: `conv` (stride 1, no padding of its own, as in
-    `_conv_stack`) as one product W [O, C k] @ windows [C k, B N]. The same values to float
-    rounding; why: on the planner's every answer the CPU runs these few-column convolutions (10
-    steps) slower through the convolution kernels than as this product (BENCHMARKS.md, "The
-    image summary folded")."""
+    """[B, L, C] time-major -> [B, L - k + 1, O]: `conv` (stride 1, no padding of its own, as in
+    `_conv_stack`) as one product windows [B N, C k] @ W^T (`F.linear`, the bias in it). The
+    same values to float rounding; why: on the planner's every answer the CPU runs these
+    few-row convolutions (10 steps) slower through the convolution kernels than as a product
+    (BENCHMARKS.md, "The image summary folded"), and slower as W @ windows^T than this way
+    round ("The ACD decode's products as rows")."""
     b = h.shape[0]
-    windows = h.unfold(2, conv.kernel_size[0], 1)  # [B, C, N, k]
-    n = windows.shape[2]
-    columns = windows.permute(1, 3, 0, 2).reshape(-1, b * n)  # [C k, B N], row c k + j
-    out = torch.mm(conv.weight.view(conv.out_channels, -1), columns)
-    if conv.bias is not None:
-        out = out + conv.bias[:, None]
-    return out.view(-1, b, n).transpose(0, 1)
+    windows = h.unfold(1, conv.kernel_size[0], 1)  # [B, N, C, k]: column c k + j, as W's
+    n = windows.shape[1]
+    out = F.linear(windows.reshape(b * n, -1), conv.weight.view(conv.out_channels, -1), conv.bias)
+    return out.view(b, n, -1)
 
 
 class ACDModel(nn.Module):
@@ -188,18 +186,18 @@ class ACDModel(nn.Module):
     def decode_first_stage(self, h: torch.Tensor) -> torch.Tensor:
         """[B, hidden * N] output of the decoder's first convolution (before its GELU: a sum of
         `first_stage_table` rows) -> [B, N, 12] normalised: the decoder from its first GELU on,
-        each later convolution as one matrix product (`_conv_as_product`)."""
-        h = h.view(h.shape[0], -1, self.cfg.chunk_len)
+        time-major, each later convolution as one matrix product (`_conv_as_product`)."""
+        h = h.view(h.shape[0], -1, self.cfg.chunk_len).transpose(1, 2)  # [B, N, hidden]
         for layer in islice(self.decoder, 2, None):  # functional calls: no module call per layer
             if isinstance(layer, nn.Conv1d):
                 h = _conv_as_product(h, layer)
             elif isinstance(layer, nn.ConstantPad1d):
-                h = F.pad(h, layer.padding, value=layer.value)
+                h = F.pad(h, (0, 0, *layer.padding), value=layer.value)  # along time
             elif isinstance(layer, nn.GELU):
                 h = F.gelu(h, approximate=layer.approximate)
             else:
-                h = layer(h)
-        return h.transpose(1, 2)
+                raise TypeError(f"decode_first_stage: unexpected decoder layer {type(layer).__name__}")
+        return h
 
     @torch.no_grad()
     def first_stage_table(self) -> tuple[torch.Tensor, torch.Tensor]:

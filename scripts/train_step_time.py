@@ -1,13 +1,17 @@
 """Where does a planner training step's time go? Times each part of `vla.train`'s main loop.
 
     python scripts/train_step_time.py --config configs/vla_quart-online-10.yaml --optimizer default,fused --json
+    python scripts/train_step_time.py --optimizer fused --attention sdpa,training --repeats 6 --json
 
-For each optimiser (comma-separated, run alternately `--repeats` times), `--steps` steps of
+For each optimiser and attention kernel (comma-separated; every pair run alternately `--repeats`
+times), `--steps` steps of
 the config's main loop on a subset of its training episodes (`--episodes` per data root:
 the parts' times hardly depend on the data's size, and loading all of it takes a minute),
 after `--warmup` untimed ones: the mean milliseconds of drawing the batch (with
 augmentation), the forward pass and loss, the backward pass, the optimiser step with
-gradient clipping, the weight-average update, and steps per second. Precision as
+gradient clipping, the weight-average update, and steps per second. `--attention`: "training"
+is the trainer's own choice (`vla.train.training_attention`: SDPA's math backend in float32 on a
+CPU), "sdpa" SDPA's default kernel (on a CPU its flash kernel). Precision as
 `train.precision` resolves on this machine. Throw-away timing loops gave these figures
 first (BENCHMARKS.md, "Planner training on a CPU without bf16 units").
 """
@@ -17,12 +21,14 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from contextlib import nullcontext
 from dataclasses import replace
 
 import numpy as np
 import torch
 from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
+import vla.train
 from locomotion.config import load_config
 from locomotion.io import adamw
 from vla.bench import cpu_model
@@ -46,6 +52,7 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--config", default="configs/vla_quart-online-10.yaml")
     parser.add_argument("--optimizer", default="default,fused")
+    parser.add_argument("--attention", default="training", help="training (vla.train's choice), sdpa, or both")
     parser.add_argument("--steps", type=int, default=30)
     parser.add_argument("--warmup", type=int, default=5)
     parser.add_argument("--repeats", type=int, default=2)
@@ -53,10 +60,19 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
-    kinds = args.optimizer.split(",")
-    for kind in kinds:
+    for kind in args.optimizer.split(","):
         if kind not in ("default", "fused"):
             raise SystemExit(f"--optimizer: unknown kind {kind!r} (default, fused)")
+    attentions = {"training": vla.train.training_attention, "sdpa": lambda device, precision: nullcontext()}
+    for kind in args.attention.split(","):
+        if kind not in attentions:
+            raise SystemExit(f"--attention: unknown kind {kind!r} (training, sdpa)")
+    # one label per (optimiser, attention) pair; the attention named only where more than one is timed
+    kinds = [
+        (opt, att, opt if args.attention == "training" else f"{opt}+{att}_attention")
+        for opt in args.optimizer.split(",")
+        for att in args.attention.split(",")
+    ]
     cfg = load_config(VLARunConfig, args.config, [])
     tc = cfg.train
     device = torch.device(tc.device)
@@ -89,9 +105,10 @@ def main(argv: list[str] | None = None) -> None:
     }
     gen = torch.Generator().manual_seed(tc.seed)
     rng = np.random.default_rng(tc.seed)
-    runs: dict[str, list[dict]] = {k: [] for k in kinds}
+    runs: dict[str, list[dict]] = {label: [] for _, _, label in kinds}
     for _ in range(args.repeats):
-        for kind in kinds:
+        for kind, attention, label in kinds:
+            vla.train.training_attention = attentions[attention]  # what batch_loss runs under
             opt = make_optimizer(kind, model, tc.lr, tc.weight_decay)
             ema = AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(tc.ema_decay)) if tc.ema_decay > 0 else None
             sums = dict.fromkeys(PARTS, 0.0)
@@ -120,7 +137,8 @@ def main(argv: list[str] | None = None) -> None:
                     for part, dt in zip(PARTS, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4), strict=True):
                         sums[part] += 1000 * dt / args.steps
             total = sum(sums.values())
-            runs[kind].append({**sums, "step_ms": total, "steps_per_s": 1000 / total})
+            runs[label].append({**sums, "step_ms": total, "steps_per_s": 1000 / total})
+    vla.train.training_attention = attentions["training"]
     out = {
         "config": args.config,
         "precision": tc.precision,

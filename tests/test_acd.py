@@ -78,8 +78,9 @@ def test_fast_codebook_lookup_matches_the_rvq():
 
 
 def test_decoder_convolutions_as_products_equal_the_padded_layers():
-    """`decode_first_stage` runs each later decoder convolution as one matrix product: the
-    same values as `_conv_stack`'s pad + Conv1d, for even and odd kernels and any batch."""
+    """`decode_first_stage` runs each later decoder convolution as one matrix product on the
+    time-major map: the same values as `_conv_stack`'s pad + Conv1d (channel-major), for even
+    and odd kernels and any batch."""
     from acd.model import _conv_as_product, _conv_stack
 
     torch.manual_seed(1)
@@ -88,7 +89,8 @@ def test_decoder_convolutions_as_products_equal_the_padded_layers():
         for batch in (1, 3):
             h = torch.randn(batch, 6, 10)
             for pad, conv in ((stack[0], stack[1]), (stack[3], stack[4])):
-                torch.testing.assert_close(_conv_as_product(pad(h), conv), conv(pad(h)))
+                rows = _conv_as_product(pad(h).transpose(1, 2), conv)  # [B, N, out]
+                torch.testing.assert_close(rows.transpose(1, 2), conv(pad(h)))
                 h = torch.randn(batch, conv.out_channels, 10)
 
 

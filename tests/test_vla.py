@@ -1461,3 +1461,38 @@ def test_auto_precision_is_bf16_only_where_the_device_has_fast_bf16(monkeypatch)
     monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: True, raising=False)
     assert resolve_precision("auto", cpu) == "bf16"
     assert resolve_precision("auto", torch.device("meta")) == "fp32"  # no device it knows: float32
+
+
+def test_cpu_training_attention_is_the_math_backend_with_the_same_loss_and_gradients():
+    """`training_attention`: a float32 CPU training pass runs SDPA's math backend instead of
+    the CPU flash kernel (the planners' short sequences train quicker so), with the same loss
+    and gradients to float rounding; under bf16 SDPA keeps its own choice."""
+    from contextlib import nullcontext
+
+    from torch.profiler import ProfilerActivity, profile
+
+    from vla.train import training_attention
+
+    torch.manual_seed(8)
+    model = build_model(VLAConfig(variant="quart", **TINY))
+    images = torch.randint(0, 256, (3, 64, 64, 3), dtype=torch.uint8)
+    text, proprio = torch.randn(3, 384), torch.randn(3, 23)
+    ranges = [BinVocab().allowed_range(p) for p in range(12)]
+    targets = torch.stack([torch.randint(lo, hi, (3,)) for lo, hi in ranges], 1)
+
+    def run(context):
+        model.zero_grad(set_to_none=True)
+        with profile(activities=[ProfilerActivity.CPU]) as prof, context:
+            logits = model(images, text, proprio, targets)
+            loss = torch.nn.functional.cross_entropy(logits.flatten(0, 1), targets.flatten())
+        loss.backward()
+        flash = any("flash" in e.key for e in prof.key_averages())
+        return loss.item(), [p.grad.clone() for p in model.parameters() if p.grad is not None], flash
+
+    loss, grads, flash = run(nullcontext())
+    math_loss, math_grads, math_flash = run(training_attention("cpu", "fp32"))
+    assert flash and not math_flash  # SDPA's default on a CPU is the flash kernel; the math backend replaces it
+    assert math_loss == pytest.approx(loss, rel=1e-6)
+    for g, h in zip(grads, math_grads, strict=True):
+        torch.testing.assert_close(h, g, rtol=1e-4, atol=1e-6)
+    assert isinstance(training_attention("cpu", "bf16"), nullcontext)

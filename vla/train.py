@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import os
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass, field, replace
 from functools import partial
 from pathlib import Path
@@ -24,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.distributed as dist
+from torch.nn.attention import SDPBackend, sdpa_kernel
 from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
@@ -44,6 +46,18 @@ PRECISIONS = ("fp32", "bf16", "auto")
 def autocast(device: torch.device | str, precision: str):
     """The training forward pass's precision context (`train.precision`); a no-op for fp32."""
     return torch.autocast(torch.device(device).type, dtype=torch.bfloat16, enabled=precision == "bf16")
+
+
+def training_attention(device: torch.device | str, precision: str):
+    """The attention kernels of a training forward pass: in float32 on a CPU, SDPA's math
+    backend (plain products and a softmax); elsewhere SDPA's own choice. Why: on the planners'
+    7-15-row sequences the CPU's flash-attention kernel costs more than the products it
+    replaces (a quart-online-10 training step 4-5% quicker without it on an AMD EPYC, the same
+    loss to float rounding; BENCHMARKS.md, "The ACD decode's products as rows, and attention
+    for CPU training"). Not measured under bf16, so left to SDPA there."""
+    if torch.device(device).type == "cpu" and precision == "fp32":
+        return sdpa_kernel(SDPBackend.MATH)
+    return nullcontext()
 
 
 def has_fast_bf16(device: torch.device) -> bool:
@@ -338,7 +352,7 @@ def batch_loss(net, b: dict, tc: VLATrainCfg, model_cfg: VLAConfig, device) -> t
     the weighted turn and stop heads' losses where the config has them. `tc.precision` as
     run ("auto" resolved). Returns the loss, the token logits and the named extra losses
     (logged as train/<name>)."""
-    with autocast(device, tc.precision):
+    with autocast(device, tc.precision), training_attention(device, tc.precision):
         logits, heads = net(b["images"], b["text"], b["proprio"], b["targets"], aux=True, latency=b["latency"])
     logits, heads = logits.float(), {k: v.float() for k, v in heads.items()}
     loss = torch.nn.functional.cross_entropy(logits.flatten(0, 1), b["targets"].flatten())
