@@ -52,7 +52,7 @@ def training_attention(device: torch.device | str, precision: str):
     """The attention kernels of a training forward pass: in float32 on a CPU, SDPA's math
     backend (plain products and a softmax); elsewhere SDPA's own choice. Why: on the planners'
     7-15-row sequences the CPU's flash-attention kernel costs more than the products it
-    replaces (a quart-online-10 training step 4-5% quicker without it on an AMD EPYC, the same
+    replaces (a quart-online-10 training step 2-5% quicker without it on an AMD EPYC, the same
     loss to float rounding; BENCHMARKS.md, "The ACD decode's products as rows, and attention
     for CPU training"). Not measured under bf16, so left to SDPA there."""
     if torch.device(device).type == "cpu" and precision == "fp32":
