@@ -25,10 +25,13 @@
 #   the image shows it, so that four training colours carry over to unseen ones ("A colour map").
 # - steps 18000 within max_minutes 45 ("Training longer", "quart-online-10 on 18000 steps"): on an Intel Xeon
 #   with AMX (bf16) all 18000 steps take 37.8 min; on a CPU without bf16 units (fp32) the budget stops the run
-#   near step 11800, before its cosine schedule ends. The shipped vla/assets/quart-online-10.pt is such a
-#   run: this file as it is, on the data of go_avoid's released bar, on an AMD EPYC (fp32), stopped by the
-#   budget at step 11784, the best validation step 11500 exported (fortieth session). Until then 13000
-#   steps ("The released bar by default"), as configs/vla_quart-online-5.yaml and -1 still run.
+#   between steps 10000 and 13300, before its cosine schedule ends. The shipped vla/assets/quart-online-10.pt
+#   is such a run: this file as it is, on the data of go_avoid's released bar, on an AMD EPYC (fp32), stopped
+#   by the budget at step 12667, the best validation step 12000 exported (forty-fourth session; the run
+#   repeats: the forty-third session's, stopped at 13308, exported the same step with the same val scores;
+#   "quart-online-10 cut at step 12000, released"). From the fortieth session to the forty-third the shipped
+#   file was the run stopped at 11784 (step 11500). Until then 13000 steps ("The released bar by default"),
+#   as configs/vla_quart-online-5.yaml and -1 still run.
 #   configs/vla_quart.yaml trains the baseline with the same recipe (11000 steps: its steps are dearer).
 model:
   variant: quart-online-10
