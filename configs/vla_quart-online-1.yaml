@@ -5,8 +5,10 @@
 # differ in their action vocabulary alone; but for the labels' shift: 2 ACD tokens take
 # 0.05 + 2 x 0.0375 = 0.125 s under fuyu-8b, which the closed loop tells the planner as 7 control steps
 # (the first step at or after the answer's arrival, `Planner.expect_latency`), so target_shift_steps 7.
-# And for its steps: 13000, quart-online-10's until the fortieth session (2026-12-22), when its config went to
-# 18000 (BENCHMARKS.md, "quart-online-10 on 18000 steps, released"); this variant was not retrained at 18000.
+# Its steps too, 18000, since the forty-fifth session (2026-12-22; 13000 before, as quart-online-10's until
+# the fortieth): on an fp32 CPU the 45-min budget stops the run before its cosine schedule ends. The shipped
+# vla/assets/quart-online-1.pt is this file as it is, on an AMD EPYC (fp32), stopped by the budget at step
+# 15387, the best validation step 14500 exported (BENCHMARKS.md, "The shorter chunks on 18000 steps").
 model:
   variant: quart-online-1
   hidden: 256
@@ -38,7 +40,7 @@ train:
   hue_share: 0.5
   hue_tasks: [crawl]
   precision: auto  # bf16 where the CPU / GPU has fast bf16, else fp32
-  steps: 13000
+  steps: 18000
   batch_size: 64
   eval_every: 500
   max_minutes: 45.0

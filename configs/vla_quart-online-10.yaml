@@ -31,7 +31,7 @@
 #   repeats: the forty-third session's, stopped at 13308, exported the same step with the same val scores;
 #   "quart-online-10 cut at step 12000, released"). From the fortieth session to the forty-third the shipped
 #   file was the run stopped at 11784 (step 11500). Until then 13000 steps ("The released bar by default"),
-#   as configs/vla_quart-online-5.yaml and -1 still run.
+#   as configs/vla_quart-online-5.yaml and -1 ran until the forty-fifth session (18000 since).
 #   configs/vla_quart.yaml trains the baseline with the same recipe (11000 steps: its steps are dearer).
 model:
   variant: quart-online-10

@@ -36,10 +36,10 @@ done
 python -m acd.bench --json
 
 # planners on one backbone, one recipe, both datasets (2500 steps of first-turn pre-training, then
-# under bf16 autocast within the 45-min budget: quart 11000 steps, ~40 min; quart-online-1 and -5
-# 13000 steps each, 25-27 min; quart-online-10 18000 steps, 38 min, on an Intel Xeon with AMX, thirty-eighth
-# and thirty-ninth sessions; in fp32 on an AMD EPYC the budget stopped quart-online-10 at steps 10015-13308,
-# fortieth to forty-fourth: the shipped file is the forty-fourth's, stopped at 12667, step 12000)
+# under bf16 autocast within the 45-min budget: quart 11000 steps, ~40 min; quart-online-10 18000 steps, 38 min,
+# on an Intel Xeon with AMX, thirty-eighth and thirty-ninth sessions; in fp32 on an AMD EPYC the budget stopped
+# quart-online-10 at steps 10015-13308, fortieth to forty-fourth: the shipped file is the forty-fourth's, stopped
+# at 12667, step 12000; quart-online-5 and -1 18000 steps each, stopped there at 15145 and 15387, forty-fifth)
 for v in quart quart-online-1 quart-online-5 quart-online-10; do
   python -m vla.train --config "configs/vla_${v}.yaml"
 done
