@@ -18,7 +18,6 @@ so any decoder error below 1.0 snaps back exactly; the bench reports the exact-m
 from __future__ import annotations
 
 from dataclasses import dataclass
-from itertools import islice
 
 import torch
 from torch import nn
@@ -69,18 +68,57 @@ def _conv_stack(c_in: int, hidden: int, c_out: int, layers: int, kernel: int) ->
     return nn.Sequential(*mods)
 
 
-def _conv_as_product(h: torch.Tensor, conv: nn.Conv1d) -> torch.Tensor:
-    """[B, L, C] time-major -> [B, L - k + 1, O]: `conv` (stride 1, no padding of its own, as in
-    `_conv_stack`) as one product windows [B N, C k] @ W^T (`F.linear`, the bias in it). The
-    same values to float rounding; why: on the planner's every answer the CPU runs these
-    few-row convolutions (10 steps) slower through the convolution kernels than as a product
-    (BENCHMARKS.md, "The image summary folded"), and slower as W @ windows^T than this way
-    round ("The ACD decode's products as rows")."""
-    b = h.shape[0]
-    windows = h.unfold(1, conv.kernel_size[0], 1)  # [B, N, C, k]: column c k + j, as W's
-    n = windows.shape[1]
-    out = F.linear(windows.reshape(b * n, -1), conv.weight.view(conv.out_channels, -1), conv.bias)
-    return out.view(b, n, -1)
+@dataclass(frozen=True)
+class FrozenDecoder:
+    """The ACD decoder for weights that no longer change (`ACDModel.frozen_decoder`), in as few
+    tensor ops as it can be: a planner decodes every answer with it, and on a CPU a decode of
+    one chunk costs its number of ops more than its arithmetic (BENCHMARKS.md, "The ACD decode
+    in fewer ops"). The same values as `ACDModel.decode_tokens` followed by the output map, to
+    float rounding (a test checks it).
+
+    - `table` [C * N_q * K, width]: everything before the first nonlinearity (code lookup, the
+      linear map over time, the first convolution) is linear in the codes, so its output is
+      the sum of one row per token (row j K + code for token j), the constant folded into the
+      rows of token 0; time-major, with the next convolution's zero padding in place (GELU(0)
+      = 0 keeps it zero), so one `embedding_bag` makes the next layer's input.
+    - `convs`: each later convolution as (weight [out, k * in] in the order of a time-major
+      window, bias), one product over the N windows of the padded map; the last one's output
+      carries the output map.
+    - `low`, `high` [N * 12]: the output map's image of [-1, 1], where the decode is clamped.
+    """
+
+    chunk_len: int
+    out_dim: int
+    kernel_size: int
+    table: torch.Tensor
+    convs: tuple[tuple[torch.Tensor, torch.Tensor], ...]
+    low: torch.Tensor
+    high: torch.Tensor
+    row_offsets: torch.Tensor  # [C * N_q]: token j reads table rows [j K, (j + 1) K)
+
+    def first_stage(self, tokens: torch.Tensor) -> torch.Tensor:
+        """LongTensor [B, C * N_q] codes -> [B, width]: the first layer's output (before its GELU)."""
+        return F.embedding_bag(tokens + self.row_offsets, self.table, mode="sum")
+
+    def decode(self, tokens: torch.Tensor) -> torch.Tensor:
+        """LongTensor [B, C * N_q] codes in [0, K) -> [B, N, 12], in the output map's units."""
+        return self.decode_first_stage(self.first_stage(tokens))
+
+    def decode_first_stage(self, h: torch.Tensor) -> torch.Tensor:
+        """[B, width] first-layer output (a sum of `table` rows, or any mix of them) -> [B, N, 12]."""
+        b, n, k = h.shape[0], self.chunk_len, self.kernel_size
+        for i, (weight, bias) in enumerate(self.convs):
+            x = F.gelu(h)
+            c = x.shape[1] // (n + k - 1)  # padded time-major: N + k - 1 rows of c channels
+            windows = (
+                x.as_strided((n, k * c), (c, 1), x.storage_offset()) if b == 1 else x.view(b, -1, c).unfold(1, k, 1)
+            )
+            if b != 1:  # [B, N, c, k] -> rows of window order (step, channel)
+                windows = windows.transpose(2, 3).reshape(b * n, k * c)
+            h = F.linear(windows, weight, bias)  # [B N, out]
+            if i + 1 < len(self.convs):
+                h = F.pad(h.view(b, n, -1), (0, 0, (k - 1) // 2, k // 2)).view(b, -1)
+        return torch.clamp(h.reshape(b, -1), self.low, self.high).view(b, n, self.out_dim)
 
 
 class ACDModel(nn.Module):
@@ -165,54 +203,59 @@ class ACDModel(nn.Module):
     def tokens_to_indices(self, tokens: torch.Tensor) -> torch.Tensor:
         return tokens.reshape(tokens.shape[0], self.cfg.latent_steps, self.cfg.num_quantizers)
 
-    def decode_tokens(
-        self, tokens: torch.Tensor, first_stage: tuple[torch.Tensor, torch.Tensor] | None = None
-    ) -> torch.Tensor:
-        """LongTensor [B, C * N_q] codes in [0, K) -> [B, N, 12] normalised.
-
-        Without `first_stage`: `decode_latent(lookup(...))`, differentiable. With this model's
-        `first_stage_table()` (frozen weights, inference): the same values up to float rounding
-        (a test checks it) in fewer, cheaper steps. Why: everything before the decoder's first
-        nonlinearity (code lookup, the linear map over time, the first convolution) is linear in
-        the codes, so its output is a sum of one precomputed table row per token and a constant,
-        one `embedding_bag` in place of a lookup, a linear map, a pad and the largest convolution.
-        """
-        if first_stage is None:
-            return self.decode_latent(self.lookup(self.tokens_to_indices(tokens)))
-        table, const = first_stage
-        rows = tokens + torch.arange(tokens.shape[1], device=tokens.device) * self.cfg.codebook_size
-        return self.decode_first_stage(F.embedding_bag(rows, table, mode="sum") + const)
-
-    def decode_first_stage(self, h: torch.Tensor) -> torch.Tensor:
-        """[B, hidden * N] output of the decoder's first convolution (before its GELU: a sum of
-        `first_stage_table` rows) -> [B, N, 12] normalised: the decoder from its first GELU on,
-        time-major, each later convolution as one matrix product (`_conv_as_product`)."""
-        h = h.view(h.shape[0], -1, self.cfg.chunk_len).transpose(1, 2)  # [B, N, hidden]
-        for layer in islice(self.decoder, 2, None):  # functional calls: no module call per layer
-            if isinstance(layer, nn.Conv1d):
-                h = _conv_as_product(h, layer)
-            elif isinstance(layer, nn.ConstantPad1d):
-                h = F.pad(h, (0, 0, *layer.padding), value=layer.value)  # along time
-            elif isinstance(layer, nn.GELU):
-                h = F.gelu(h, approximate=layer.approximate)
-            else:
-                raise TypeError(f"decode_first_stage: unexpected decoder layer {type(layer).__name__}")
-        return h
+    def decode_tokens(self, tokens: torch.Tensor) -> torch.Tensor:
+        """LongTensor [B, C * N_q] codes in [0, K) -> [B, N, 12] normalised (differentiable; the
+        inference path is `frozen_decoder`)."""
+        return self.decode_latent(self.lookup(self.tokens_to_indices(tokens)))
 
     @torch.no_grad()
-    def first_stage_table(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """([C * N_q * K, hidden * N], [1, hidden * N]): the decoder's first convolution's output
-        (before its GELU) is the sum of row `j K + code` for each token j (latent step j // N_q,
-        codebook j % N_q) plus the constant; see `decode_tokens`. A snapshot of the current
-        weights (10 MB at the shipped chunk-10 size: 2 x 2 x 512 codes x 128 channels x 10 steps)."""
-        pad, conv = self.decoder[0], self.decoder[1]
+    def frozen_decoder(
+        self, out_scale: torch.Tensor | None = None, out_shift: torch.Tensor | None = None
+    ) -> FrozenDecoder:
+        """A snapshot of the current decoder as a `FrozenDecoder` whose output is
+        ``clamp(decode_tokens(tokens), -1, 1) * out_scale + out_shift`` (per command dimension,
+        `out_scale` > 0; default: the normalised units, clamped): the tokenizer passes its
+        denormalisation. 13.6 MB at the shipped chunk-10 size (its table), built in well under a second."""
+        cfg, dev = self.cfg, self.from_latent.weight.device
+        n, k, d = cfg.chunk_len, cfg.kernel_size, cmds.COMMAND_DIM
+        scale = torch.ones(d, device=dev) if out_scale is None else torch.as_tensor(out_scale, device=dev).float()
+        shift = torch.zeros(d, device=dev) if out_shift is None else torch.as_tensor(out_shift, device=dev).float()
+        if bool((scale <= 0).any()):
+            raise ValueError("frozen_decoder: out_scale must be positive (the clamp is taken through it)")
+        convs = [m for m in self.decoder if isinstance(m, nn.Conv1d)]
+        pads = [m for m in self.decoder if isinstance(m, nn.ConstantPad1d)]
+        # the first layer's answer to each code (the sum over codebooks is the residual VQ's latent)
+        pad, conv = pads[0], convs[0]
         parts = []
-        for c in range(self.cfg.latent_steps):
+        for c in range(cfg.latent_steps):
             for layer in self.rvq.layers:
                 h = layer.codebook[:, :, None] * self.from_latent.weight[:, c]  # [K, D, N]: code k at step c
-                parts.append(F.conv1d(pad(h), conv.weight))  # [K, hidden, N], no bias
-        const = conv(pad(self.from_latent.bias.expand(1, self.cfg.dim, -1)))  # the map's bias alone
-        return torch.cat(parts).flatten(1).contiguous(), const.flatten(1)
+                parts.append(F.conv1d(pad(h), conv.weight))  # [K, out, N], no bias
+        const = conv(pad(self.from_latent.bias.expand(1, cfg.dim, -1)))  # the map's bias alone, [1, out, N]
+        table = torch.cat(parts).transpose(1, 2)  # [T K, N, out] time-major
+        table[: cfg.codebook_size] += const.transpose(1, 2)  # token 0 of every answer carries it
+        if len(convs) == 1:  # the table is the decoder's output: the output map goes into it
+            table = table * scale
+            table[: cfg.codebook_size] += shift
+        else:  # the next layer reads a padded map: the padding's rows stay zero
+            table = F.pad(table, (0, 0, (k - 1) // 2, k // 2))
+        later = []
+        for i, layer in enumerate(convs[1:], start=2):
+            weight = layer.weight.permute(0, 2, 1).reshape(layer.out_channels, -1)  # columns (step, channel)
+            bias = layer.bias
+            if i == len(convs):  # the output map
+                weight, bias = weight * scale[:, None], bias * scale + shift
+            later.append((weight.contiguous(), bias.clone()))
+        return FrozenDecoder(
+            chunk_len=n,
+            out_dim=d,
+            kernel_size=k,
+            table=table.reshape(table.shape[0], -1).contiguous(),
+            convs=tuple(later),
+            low=(shift - scale).repeat(n),
+            high=(shift + scale).repeat(n),
+            row_offsets=torch.arange(cfg.tokens_per_chunk, device=dev) * cfg.codebook_size,
+        )
 
     def lookup(self, indices: torch.Tensor) -> torch.Tensor:
         """[B, C, N_q] indices -> [B, C, D] quantised latents: the sum of each codebook's code.

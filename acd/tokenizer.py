@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from acd.model import ACDConfig, ACDModel
+from acd.model import ACDConfig, ACDModel, FrozenDecoder
 from locomotion import commands as cmds
 from locomotion.config import ConfigError, from_dict
 from locomotion.io import load_checked
@@ -47,16 +47,16 @@ def shipped_path(chunk_len: int) -> Path:
 
 
 class ACDTokenizer:
-    """A trained `ACDModel` frozen for use: eval mode, no gradients. Its decoder's first stage
-    is precomputed once (`first_stage`: at load, or on the first `decode`) and kept: after changing
-    the model's weights, wrap it in a new tokenizer (`encode`, which may initialise untrained
-    codebooks, and training mode drop the table themselves)."""
+    """A trained `ACDModel` frozen for use: eval mode, no gradients. Its decoder is precomputed
+    once as a `FrozenDecoder` (`frozen_decoder`: at load, or on the first `decode`) and kept:
+    after changing the model's weights, wrap it in a new tokenizer (`encode`, which may
+    initialise untrained codebooks, and training mode drop it themselves)."""
 
     def __init__(self, model: ACDModel, device: str | torch.device = "cpu") -> None:
         self.model = model.to(device).eval()
         self.cfg = model.cfg
         self.device = torch.device(device)
-        self._first_stage: tuple[torch.Tensor, torch.Tensor] | None = None
+        self._frozen: FrozenDecoder | None = None
         self.info: dict = {}  # the training run's record, set on load
 
     # ---- shape facts the planner needs
@@ -91,7 +91,7 @@ class ACDTokenizer:
             raise ValueError(f"chunks must have shape [B, {self.chunk_len}, {cmds.COMMAND_DIM}], got {tuple(x.shape)}")
         z = self.model.encode_latent(self.normalize(x))
         _, indices, _ = self.model.rvq(z)  # initialises the codebooks of an untrained model
-        self._first_stage = None
+        self._frozen = None
         return self.model.indices_to_tokens(indices)
 
     @torch.no_grad()
@@ -110,17 +110,21 @@ class ACDTokenizer:
                 raise ValueError(
                     f"token ids must be in [0, {self.codebook_size}); got range [{int(t.min())}, {int(t.max())}]"
                 )
-        return cmds.snap_discrete_tensor(self.denormalize(self.model.decode_tokens(t.long(), self.first_stage())))
+        frozen = self.frozen_decoder()
+        if frozen is None:
+            return cmds.snap_discrete_tensor(self.denormalize(self.model.decode_tokens(t.long())))
+        return cmds.snap_discrete_tensor(frozen.decode(t.long()))
 
-    def first_stage(self) -> tuple[torch.Tensor, torch.Tensor] | None:
-        """The decoder's tabulated first stage (`ACDModel.first_stage_table`), built once and kept;
-        None while the wrapped model is in training mode (its weights are changing: decode layer
-        by layer). `load_tokenizer` builds it, so that a planner's first query does not."""
+    def frozen_decoder(self) -> FrozenDecoder | None:
+        """The decoder precomputed for inference (`ACDModel.frozen_decoder`, this tokenizer's
+        denormalisation folded in: its `decode` gives physical units), built once and kept; None
+        while the wrapped model is in training mode (its weights are changing: decode layer by
+        layer). `load_tokenizer` builds it, so that a planner's first query does not."""
         if self.model.training:
-            self._first_stage = None
-        elif self._first_stage is None:
-            self._first_stage = self.model.first_stage_table()
-        return self._first_stage
+            self._frozen = None
+        elif self._frozen is None:
+            self._frozen = self.model.frozen_decoder(_HALF_RANGE.to(self.device), (_LOW + _HALF_RANGE).to(self.device))
+        return self._frozen
 
     def reconstruct(self, chunks: torch.Tensor | np.ndarray) -> torch.Tensor:
         return self.decode(self.encode(chunks))
@@ -185,5 +189,5 @@ def load_tokenizer(chunk_len_or_path: int | str | Path = 10, device: str = "cpu"
         raise TokenizerError(f"{path}: weights do not match the ACD model: {exc}") from exc
     tok = ACDTokenizer(model, device)
     tok.info = blob.get("info", {})
-    tok.first_stage()  # at load (0.14 s at chunk 10 on 2 cores), not in the first query's latency
+    tok.frozen_decoder()  # at load (about 0.2 s at chunk 10 on 2 cores), not in the first query's latency
     return tok

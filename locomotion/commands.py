@@ -99,31 +99,33 @@ def snap_discrete(command: np.ndarray) -> np.ndarray:
 
 @cache
 def _snap_tables(device: torch.device, dtype: torch.dtype) -> tuple[torch.Tensor, ...]:
-    """What `snap_discrete_tensor` looks up, on `device`: the discrete dims [D]; the midpoints
-    between each one's sorted allowed values [D, V - 1] (+inf where a dim has fewer values); the
-    offset of each dim's row [D] in the allowed values, flat [D * V]."""
+    """What `snap_discrete_tensor` looks up, on `device`, over all 12 dims: which are discrete
+    [12]; the midpoints between each one's sorted allowed values [12, V - 1] (+inf where a dim
+    has fewer values, and for the continuous ones); its allowed values [12, V] (NaN-padded)."""
     width = max(len(COMMAND_DIMS[i].discrete) for i in DISCRETE_DIMS)
-    values = torch.full((len(DISCRETE_DIMS), width), float("nan"), dtype=torch.float64)
-    mids = torch.full((len(DISCRETE_DIMS), width - 1), float("inf"), dtype=torch.float64)
-    for row, i in enumerate(DISCRETE_DIMS):
-        allowed = sorted(COMMAND_DIMS[i].discrete)
-        values[row, : len(allowed)] = torch.tensor(allowed, dtype=torch.float64)
-        mids[row, : len(allowed) - 1] = (values[row, 1 : len(allowed)] + values[row, : len(allowed) - 1]) / 2
-    dims = torch.tensor(DISCRETE_DIMS, device=device)
-    offsets = torch.arange(len(DISCRETE_DIMS), device=device) * width
-    return dims, mids.to(device, dtype), offsets, values.flatten().to(device, dtype)
+    values = torch.full((COMMAND_DIM, width), float("nan"), dtype=torch.float64)
+    mids = torch.full((COMMAND_DIM, width - 1), float("inf"), dtype=torch.float64)
+    for i in DISCRETE_DIMS:
+        allowed = torch.tensor(sorted(COMMAND_DIMS[i].discrete), dtype=torch.float64)
+        values[i, : len(allowed)] = allowed
+        mids[i, : len(allowed) - 1] = (allowed[1:] + allowed[:-1]) / 2
+    discrete = torch.zeros(COMMAND_DIM, dtype=torch.bool)
+    discrete[list(DISCRETE_DIMS)] = True
+    return discrete.to(device), mids.to(device, dtype), values.to(device, dtype)
 
 
 def snap_discrete_tensor(command: torch.Tensor) -> torch.Tensor:
-    """`snap_discrete` of a float tensor [..., 12], in a handful of tensor ops instead of a numpy
-    round trip (the planners decode every answer with it): the same values, each discrete dim at
-    its nearest allowed value, the lower one at a tie (as `argmin` picks)."""
-    dims, mids, offsets, values = _snap_tables(command.device, command.dtype)
-    x = command.index_select(-1, dims)
-    nearest = (x[..., None] > mids).sum(-1) + offsets  # mids below x = the index of the nearest value
-    out = command.clone()
-    out[..., dims] = values[nearest]
-    return out
+    """`snap_discrete` of a float tensor [..., 12], in three tensor ops where every discrete dim
+    has two allowed values (as all do) instead of a numpy round trip (the planners decode every
+    answer with it): the same values, each discrete dim at its nearest allowed value, the lower
+    one at a tie (as `argmin` picks)."""
+    discrete, mids, values = _snap_tables(command.device, command.dtype)
+    if mids.shape[1] == 1:
+        snapped = torch.where(command > mids[:, 0], values[:, 1], values[:, 0])
+    else:  # the index of the nearest value = the number of midpoints below
+        nearest = (command[..., None] > mids).sum(-1, keepdim=True)
+        snapped = values.expand(*command.shape, -1).gather(-1, nearest)[..., 0]
+    return torch.where(discrete, snapped, command)
 
 
 def make_command(gait: str = "trot", **values: float) -> np.ndarray:

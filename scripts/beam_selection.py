@@ -10,7 +10,7 @@ beams' commands, the choice that needs no labels). `expected` decodes greedy ans
 model is unsure by their token distributions instead of the chosen ids: for quart's bins the
 median of each dimension's bin distribution (the least expected absolute error), for ACD tokens
 the probability-weighted mean of the last codebook's codes (the fine residual) inside the ACD
-decoder's linear first stage (`ACDModel.first_stage_table`).
+decoder's linear first stage (`acd.model.FrozenDecoder.table`).
 
     python scripts/beam_selection.py --planner quart-online-10 --beams 4 --frames 512 --json
 """
@@ -72,14 +72,14 @@ def expected_commands(vocab, ids: torch.Tensor, probs: list[torch.Tensor]) -> to
         median = torch.stack([centres[(p.cumsum(-1) < 0.5).sum(-1).clamp(max=vocab.num_bins - 1)] for p in probs], -1)
         x = vocab._low + median * (vocab._high - vocab._low)
         return torch.as_tensor(cmds.snap_discrete(x.numpy()), dtype=torch.float32)[:, None]
-    tok, k, nq = vocab.tok, vocab.K, vocab.nq
-    table, const = tok.first_stage()
+    k, nq = vocab.K, vocab.nq
+    frozen = vocab.tok.frozen_decoder()  # its table's rows of token 0 carry the constant: each p sums to 1
     codes = ids - vocab._offset_ids
-    h = const.expand(len(ids), -1).clone()
+    h = torch.zeros(len(ids), frozen.table.shape[1])
     for j, p in enumerate(probs):
-        rows = table[j * k : (j + 1) * k]
+        rows = frozen.table[j * k : (j + 1) * k]
         h += p @ rows if j % nq == nq - 1 else rows[codes[:, j]]
-    x = tok.denormalize(tok.model.decode_first_stage(h))
+    x = frozen.decode_first_stage(h)  # physical units
     return torch.as_tensor(cmds.snap_discrete(x.numpy()), dtype=torch.float32)
 
 

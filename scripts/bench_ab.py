@@ -18,6 +18,18 @@ their median, how many reach 25, and the median answer, prefill and per-token mi
 both planners, then pair by pair the other tree's figures minus the base's ("paired": the
 median and mean speed-up difference, in how many pairs the other tree's is higher, the median
 answer and prefill differences); `--json` prints that summary as JSON.
+
+    python scripts/bench_ab.py --base 8c2aa5a --interleave 60 --out runs/bench_ab --json
+
+`--interleave BLOCKS` compares at a finer grain: one worker process per tree loads both
+planners (and tunes their kernels, as `vla.bench` does) and waits; the trees then take turns
+block by block (A-B, B-A, ...), each block `--block-queries` answers of quart, then of
+quart-online-10, the same seeded queries in both trees. Only one worker computes at a time, so
+a drift of the machine within minutes hits both trees alike, where whole benchmark runs a minute
+apart see different machines (BENCHMARKS.md, "The ACD decode in fewer ops"). Per tree: the
+speed-up of the median answers (10 x quart's / quart-online-10's, `vla.bench`'s
+`speedup_vs_quart`) and the median of the per-block ones; paired: block by block the other
+tree's per-block speed-up and median answers minus the base's.
 """
 
 from __future__ import annotations
@@ -123,6 +135,113 @@ def paired(base: list[dict], other: list[dict]) -> dict:
     return out
 
 
+WORKER = """
+import json, sys, time
+import numpy as np, torch
+from vla.planner import load_planner
+threads, tune = int(sys.argv[1]), sys.argv[2] == "1"
+torch.set_num_threads(threads)
+planners = {v: load_planner(v) for v in ("quart", "quart-online-10")}
+kernels = {v: p.tune_kernels()["kernels"] if tune else None for v, p in planners.items()}
+rngs = {v: np.random.default_rng(i) for i, v in enumerate(planners)}
+print(json.dumps({"kernels": kernels}), flush=True)
+for line in sys.stdin:
+    variant, n = line.split()
+    planner, rng, times = planners[variant], rngs[variant], []
+    size = planner.model.cfg.image_size
+    for _ in range(int(n)):
+        image = rng.integers(0, 256, (size, size, 3), dtype=np.uint8)
+        proprio = rng.normal(size=planner.model.cfg.proprio_dim).astype(np.float32)
+        t0 = time.perf_counter()
+        planner.act_raw(image, "go to the red ball", proprio)
+        times.append(time.perf_counter() - t0)
+    print(json.dumps(times), flush=True)
+"""
+VARIANTS = ("quart", "quart-online-10")
+
+
+class Worker:
+    """A process in `tree` (importing from it) that answers blocks of queries on request."""
+
+    def __init__(self, tree: Path, threads: int, tune: bool) -> None:
+        env = {**os.environ, "PYTHONPATH": str(tree)}
+        cmd = [sys.executable, "-c", WORKER, str(threads), "1" if tune else "0"]
+        self.tree = tree
+        self.proc = subprocess.Popen(cmd, cwd=tree, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        self.kernels = self._read()["kernels"]
+
+    def _read(self):
+        line = self.proc.stdout.readline()
+        if not line:
+            raise SystemExit(f"the worker in {self.tree} stopped (exit code {self.proc.wait()})")
+        return json.loads(line)
+
+    def block(self, variant: str, queries: int) -> list[float]:
+        """`queries` answers of `variant`: their wall times in seconds."""
+        self.proc.stdin.write(f"{variant} {queries}\n")
+        self.proc.stdin.flush()
+        return self._read()
+
+    def close(self) -> None:
+        self.proc.stdin.close()
+        self.proc.wait()
+
+
+def block_speedup(times: dict[str, list[float]]) -> float:
+    """10 x quart's median answer over quart-online-10's: `vla.bench`'s speedup_vs_quart."""
+    return 10 * float(np.median(times["quart"])) / float(np.median(times["quart-online-10"]))
+
+
+def summarize_blocks(blocks: list[dict[str, list[float]]]) -> dict:
+    """One tree's interleaved blocks (after the warm-up): the speed-up of the median answers and
+    the per-block speed-ups' median, and each planner's median answer in ms."""
+    pooled = {v: [t for b in blocks for t in b[v]] for v in VARIANTS}
+    out = {"blocks": len(blocks), "speedup": block_speedup(pooled)}
+    out["speedup_block_median"] = float(np.median([block_speedup(b) for b in blocks]))
+    for v in VARIANTS:
+        out[f"{v}_latency_ms"] = float(np.median(pooled[v])) * 1e3
+    return out
+
+
+def paired_blocks(base: list[dict], other: list[dict]) -> dict:
+    """Block by block (the two trees' blocks of one round run back to back): the other tree's
+    per-block speed-up and median answers minus the base's."""
+    if len(base) != len(other):
+        raise ValueError(f"paired blocks need as many of each tree, got {len(base)} and {len(other)}")
+    speedup = np.array([block_speedup(o) - block_speedup(b) for b, o in zip(base, other, strict=True)])
+    out = {
+        "blocks": len(base),
+        "speedup_difference_median": float(np.median(speedup)),
+        "speedup_difference_mean": float(np.mean(speedup)),
+        "blocks_other_higher": int((speedup > 0).sum()),
+    }
+    for v in VARIANTS:
+        diff = [np.median(o[v]) - np.median(b[v]) for b, o in zip(base, other, strict=True)]
+        out[f"{v}_latency_ms_difference_median"] = float(np.median(diff)) * 1e3
+    return out
+
+
+def interleave(trees: dict[str, Path], blocks: int, queries: int, threads: int, tune: bool) -> dict:
+    """`blocks` rounds (and one warm-up round) of both trees' workers, A-B then B-A, ..."""
+    workers = {side: Worker(tree, threads, tune) for side, tree in trees.items()}
+    try:
+        kept: dict[str, list[dict]] = {side: [] for side in trees}
+        for r, side in [(-1, "base"), (-1, "other"), *run_order(blocks)]:
+            times = {v: workers[side].block(v, queries) for v in VARIANTS}
+            if r >= 0:
+                kept[side].append(times)
+                print(f"block {r} {side}: speed-up {block_speedup(times):.2f}", file=sys.stderr)
+    finally:
+        for w in workers.values():
+            w.close()
+    summary = {
+        side: {"tree": str(trees[side]), "kernels": workers[side].kernels, **summarize_blocks(kept[side])}
+        for side in trees
+    }
+    summary["paired"] = paired_blocks(kept["base"], kept["other"])
+    return summary
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--base", required=True, help="git revision to compare against")
@@ -131,16 +250,42 @@ def main() -> None:
     ap.add_argument("--queries", type=int, default=200)
     ap.add_argument("--bench-args", default="", help="more vla.bench arguments, e.g. '--threads 1'")
     ap.add_argument("--out", default="runs/bench_ab")
+    ap.add_argument("--interleave", type=int, default=0, metavar="BLOCKS", help="blocks in live workers (above)")
+    ap.add_argument("--block-queries", type=int, default=10, help="answers per planner per block (--interleave)")
+    ap.add_argument("--threads", type=int, default=2, help="torch threads of the workers (--interleave)")
+    ap.add_argument("--no-tune-kernels", action="store_true", help="the workers keep the default kernels")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    if args.pairs < 1:
-        raise SystemExit("--pairs must be >= 1")
+    if args.pairs < 1 or args.interleave < 0 or args.block_queries < 1:
+        raise SystemExit("--pairs and --block-queries must be >= 1, --interleave >= 0")
     other = Path(args.other).resolve()
     if not (other / "vla" / "bench.py").exists():
         raise SystemExit(f"--other {other} is not a checkout of this project")
     out = Path(args.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     trees = {"base": base_tree(args.base, out), "other": other}
+    if args.interleave:
+        summary = interleave(trees, args.interleave, args.block_queries, args.threads, not args.no_tune_kernels)
+        tmp = out / "interleave.json.tmp"
+        tmp.write_text(json.dumps(summary, indent=1))
+        tmp.replace(out / "interleave.json")
+        if args.json:
+            print(json.dumps(summary, indent=1))
+            return
+        pairs = summary.pop("paired")
+        for side, s in summary.items():
+            print(
+                f"{side:5s} {s['tree']}: speed-up {s['speedup']:.2f} (per-block median "
+                f"{s['speedup_block_median']:.2f}), quart {s['quart_latency_ms']:.2f} ms, "
+                f"quart-online-10 {s['quart-online-10_latency_ms']:.2f} ms"
+            )
+        print(
+            f"paired (other - base, {pairs['blocks']} blocks): speed-up {pairs['speedup_difference_median']:+.2f} "
+            f"in the median ({pairs['speedup_difference_mean']:+.2f} mean), higher in {pairs['blocks_other_higher']}; "
+            f"answers quart {pairs['quart_latency_ms_difference_median']:+.2f} ms, "
+            f"quart-online-10 {pairs['quart-online-10_latency_ms_difference_median']:+.2f} ms"
+        )
+        return
     extra = shlex.split(args.bench_args)
     runs: dict[str, list[dict]] = {"base": [], "other": []}
     for i, side in run_order(args.pairs):

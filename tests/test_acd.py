@@ -77,35 +77,50 @@ def test_fast_codebook_lookup_matches_the_rvq():
     torch.testing.assert_close(model.lookup(idx), model.rvq.get_output_from_indices(idx))
 
 
-def test_decoder_convolutions_as_products_equal_the_padded_layers():
-    """`decode_first_stage` runs each later decoder convolution as one matrix product on the
-    time-major map: the same values as `_conv_stack`'s pad + Conv1d (channel-major), for even
-    and odd kernels and any batch."""
-    from acd.model import _conv_as_product, _conv_stack
+@pytest.mark.parametrize(
+    "layers,kernel,latent_steps,nq", [(3, 4, 2, 3), (3, 3, 1, 2), (4, 5, 2, 1), (2, 4, 2, 2), (1, 4, 1, 2)]
+)
+def test_frozen_decoder_decodes_like_the_layers(layers, kernel, latent_steps, nq):
+    """`FrozenDecoder` (one table row per token, the middle convolutions as window products,
+    the last as one matrix, the output map and its clamp folded in): the same commands as the
+    model's layers followed by the clamp and the map, for any depth, kernel and batch, and for
+    inputs the decoder would clamp."""
+    torch.manual_seed(0)
+    cfg = ACDConfig(
+        chunk_len=10,
+        latent_steps=latent_steps,
+        dim=16,
+        hidden=12,
+        num_layers=layers,
+        kernel_size=kernel,
+        codebook_size=32,
+        num_quantizers=nq,
+    )
+    model = ACDModel(cfg)
+    model.rvq(torch.randn(64, latent_steps, 16))  # initialise the codebooks (k-means on first use)
+    model.eval()
+    with torch.no_grad():  # outputs past [-1, 1] where the decode clamps
+        [m for m in model.decoder if isinstance(m, torch.nn.Conv1d)][-1].weight.mul_(30.0)
+    scale = torch.rand(12) + 0.1
+    shift = torch.randn(12)
+    frozen = model.frozen_decoder(scale, shift)
+    for batch in (1, 7):
+        tokens = torch.randint(0, 32, (batch, cfg.tokens_per_chunk))
+        with torch.no_grad():
+            reference = model.decode_tokens(tokens)  # lookup, linear map over time, every conv
+        assert bool((reference.abs() > 1).any()), "the check must reach the clamp"
+        torch.testing.assert_close(frozen.decode(tokens), reference.clamp(-1, 1) * scale + shift)
+    with pytest.raises(ValueError, match="positive"):
+        model.frozen_decoder(-scale, shift)
 
-    torch.manual_seed(1)
-    for kernel in (3, 4, 5):
-        stack = _conv_stack(6, 8, 5, 2, kernel)  # pad, conv, GELU, pad, conv
-        for batch in (1, 3):
-            h = torch.randn(batch, 6, 10)
-            for pad, conv in ((stack[0], stack[1]), (stack[3], stack[4])):
-                rows = _conv_as_product(pad(h).transpose(1, 2), conv)  # [B, N, out]
-                torch.testing.assert_close(rows.transpose(1, 2), conv(pad(h)))
-                h = torch.randn(batch, conv.out_channels, 10)
 
-
-def test_precomputed_first_stage_decodes_like_the_layers():
+def test_tokenizer_keeps_its_frozen_decoder_until_the_codebooks_change():
     torch.manual_seed(0)
     cfg = ACDConfig(chunk_len=10, latent_steps=2, dim=16, hidden=12, codebook_size=32, num_quantizers=3)
-    model = ACDModel(cfg)
-    model.rvq(torch.randn(64, 2, 16))  # initialise the codebooks (k-means on first use)
-    model.eval()
     tokens = torch.randint(0, 32, (7, cfg.tokens_per_chunk))
-    reference = model.decode_tokens(tokens)  # lookup, linear map over time, every conv
-    torch.testing.assert_close(model.decode_tokens(tokens, model.first_stage_table()), reference)
-    # the tokenizer keeps the table, and drops it when the codebooks change under it
     tok = ACDTokenizer(ACDModel(cfg))  # untrained: its codebooks are set by its first encode
     first = tok.decode(tokens)
+    assert tok.frozen_decoder() is tok.frozen_decoder()
     x = torch.tensor(cmds.denormalize(windows(synthetic_episodes(1, length=60), 10)), dtype=torch.float32)
     tok.encode(x)
     after = tok.decode(tokens)
@@ -113,6 +128,9 @@ def test_precomputed_first_stage_decodes_like_the_layers():
     with torch.no_grad():
         expected = tok.denormalize(tok.model.decode_tokens(tokens))
     torch.testing.assert_close(after, torch.as_tensor(cmds.snap_discrete(expected.numpy()), dtype=torch.float32))
+    tok.model.train()  # weights that change: no frozen decoder, the layers decode
+    assert tok.frozen_decoder() is None
+    torch.testing.assert_close(tok.decode(tokens), after)
 
 
 def test_bad_tokens_and_files_are_clear_errors(tmp_path):

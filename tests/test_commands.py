@@ -74,3 +74,21 @@ def test_snap_discrete_tensor_is_snap_discrete_in_tensor_ops():
     assert got[0, 0, cmds.IDX["theta1"]] == 0.0 and got[1, 0, cmds.IDX["terminate"]] == 0.0
     continuous = [i for i in range(cmds.COMMAND_DIM) if i not in cmds.DISCRETE_DIMS]
     np.testing.assert_array_equal(got.numpy()[..., continuous], x[..., continuous])
+
+
+def test_snap_discrete_tensor_with_more_than_two_allowed_values(monkeypatch):
+    """The general path of `snap_discrete_tensor` (a dim with three or more allowed values,
+    which no shipped dim has): still the numpy `snap_discrete`, ties to the lower value."""
+    dims = list(cmds.COMMAND_DIMS)
+    i = cmds.IDX["theta2"]
+    dims[i] = cmds.CommandDim("theta2", "cycle", 0.0, 0.5, 0.0, (0.0, 0.25, 0.5))
+    monkeypatch.setattr(cmds, "COMMAND_DIMS", tuple(dims))
+    cmds._snap_tables.cache_clear()
+    try:
+        x = np.random.default_rng(4).uniform(-0.5, 1.5, (32, cmds.COMMAND_DIM)).astype(np.float32)
+        x[0, i], x[1, i] = 0.125, 0.375  # midpoints
+        got = cmds.snap_discrete_tensor(torch.as_tensor(x)).numpy()
+        np.testing.assert_array_equal(got, cmds.snap_discrete(x).astype(np.float32))
+        assert set(np.unique(got[:, i])) <= {0.0, 0.25, 0.5} and got[0, i] == 0.0 and got[1, i] == 0.25
+    finally:
+        cmds._snap_tables.cache_clear()

@@ -575,7 +575,7 @@ def test_start_turn_agreement_scores_the_first_turn(tmp_path):
     class AlwaysLeft:
         cfg = VLAConfig(variant="quart")
 
-        def generate(self, images, text, proprio, allowed, timings=None, latency=None):
+        def generate(self, images, text, proprio, allowed, timings=None, latency=None, frozen=None):
             left = torch.tensor(cmds.make_command("trot", wz=0.8), dtype=torch.float32)
             return vocab.encode(left.expand(images.shape[0], 1, -1))
 
@@ -740,6 +740,31 @@ def test_bench_ab_alternates_the_trees_and_summarises_each(load_script, tmp_path
     kept = tmp_path / "base_0.json"  # a run already on disk is read back, not repeated (resume)
     kept.write_text(json.dumps(run(24.5, 41.0)))
     assert ab.bench_once(Path("/nonexistent"), kept, 10, [])["quart-online-10"]["speedup_vs_quart"] == 24.5
+
+
+def test_bench_ab_interleaved_blocks_pair_the_trees_block_by_block(load_script):
+    """`--interleave`: a worker answers blocks of queries in its tree; the summaries take the
+    speed-up of the median answers (as vla.bench does), per tree and block by block."""
+    ab = load_script("bench_ab")
+
+    def block(quart_ms, qo_ms):
+        return {"quart": [quart_ms / 1e3] * 3, "quart-online-10": [qo_ms / 1e3, qo_ms / 1e3, 1.0]}
+
+    assert ab.block_speedup(block(40.0, 16.0)) == pytest.approx(25.0)
+    s = ab.summarize_blocks([block(40.0, 16.0), block(48.0, 20.0), block(44.0, 16.0)])
+    assert s["blocks"] == 3 and s["speedup_block_median"] == pytest.approx(25.0)
+    assert s["quart_latency_ms"] == pytest.approx(44.0) and s["quart-online-10_latency_ms"] == pytest.approx(20.0)
+    pairs = ab.paired_blocks([block(40.0, 16.0), block(48.0, 20.0)], [block(40.0, 15.0), block(46.0, 20.0)])
+    assert pairs["blocks"] == 2 and pairs["blocks_other_higher"] == 1
+    assert pairs["quart-online-10_latency_ms_difference_median"] == pytest.approx(-0.5)
+    with pytest.raises(ValueError, match="as many"):
+        ab.paired_blocks([block(40.0, 16.0)], [])
+    worker = ab.Worker(ab.ROOT, threads=1, tune=False)  # this checkout's code, in its own process
+    try:
+        times = worker.block("quart-online-10", 2)
+    finally:
+        worker.close()
+    assert len(times) == 2 and all(t > 0 for t in times) and worker.kernels == {"quart": None, "quart-online-10": None}
 
 
 def test_target_shift_labels_a_frame_with_later_commands(tmp_path):
@@ -1360,6 +1385,43 @@ def test_folded_image_summary_gives_the_prefix_of_the_layers_one_by_one():
         grid.summary_image_weight()
     features = Planner(grid, vocab, text_encoder=HashingEncoder())._text_features("go")
     assert features.summary_in is None and len(features.image["convs"]) == 3
+
+
+def test_frozen_bos_row_answers_as_the_embedding_does():
+    """A planner's answers reuse the BOS row's input from `frozen_weights` (the same every
+    answer): the same ids as embedding it each time, a new snapshot after the weights change
+    (`Planner.weights_changed`), and none where the row carries the told latency."""
+    vocab = BinVocab()
+    rng = np.random.default_rng(6)
+    images = torch.tensor(rng.integers(0, 255, (2, 64, 64, 3)), dtype=torch.uint8)
+    proprio = torch.tensor(rng.normal(size=(2, 23)), dtype=torch.float32)
+    text = HashingEncoder().encode(["go to the red ball", "crawl under the bar"])
+    latency = torch.tensor([3, 9])
+    for every_row in (False, True):
+        cfg = VLAConfig(
+            **TINY, image_summary=True, backbone_grid=False, latency_input_steps=20, latency_every_row=every_row
+        )
+        torch.manual_seed(6)
+        model = VLAModel(cfg, vocab.vocab_size, vocab.tokens_per_query).eval()
+        with torch.no_grad():
+            torch.nn.init.normal_(model.latency_embed.weight)  # zero-initialised: the latency would go untested
+            frozen = model.frozen_weights()
+            assert (frozen.bos_row is None) == every_row
+            plain = model.generate(images, text, proprio, model_allowed(vocab), latency=latency)
+            reused = model.generate(images, text, proprio, model_allowed(vocab), latency=latency, frozen=frozen)
+        assert torch.equal(plain, reused)
+    cfg = VLAConfig(**TINY, image_summary=True, backbone_grid=False)
+    model = VLAModel(cfg, vocab.vocab_size, vocab.tokens_per_query).eval()
+    planner = Planner(model, vocab, text_encoder=HashingEncoder())
+    before = planner._frozen.bos_row.clone()
+    with torch.no_grad():
+        model.action_embed.weight.add_(1.0)
+    planner.weights_changed()
+    torch.testing.assert_close(planner._frozen.bos_row, before + 1.0)
+
+
+def model_allowed(vocab) -> list[tuple[int, int]]:
+    return [vocab.allowed_range(p) for p in range(vocab.tokens_per_query)]
 
 
 def test_colour_match_map_over_channel_planes_equals_the_per_pixel_formula():

@@ -22,6 +22,7 @@ import torch
 from locomotion import commands as cmds
 
 NUM_BINS = 256
+FEW_ANSWERS = 4  # up to this many answers `check` tests as Python ints
 
 
 class _Vocab:
@@ -46,15 +47,27 @@ class _Vocab:
         return torch.tensor([self.allowed_range(p) for p in range(self.tokens_per_query)])
 
     def check(self, ids: torch.Tensor) -> None:
-        """Shape and per-position range of an answer; a bad id is a clear error."""
+        """Shape and per-position range of an answer; a bad id is a clear error. A planner's
+        one answer is checked as Python ints (one op, where the tensor test is five)."""
         if ids.ndim != 2 or ids.shape[1] != self.tokens_per_query:
             raise ValueError(f"expected ids of shape [B, {self.tokens_per_query}], got {tuple(ids.shape)}")
+        if ids.shape[0] <= FEW_ANSWERS:
+            ranges = self._range_list
+            for row in ids.tolist():
+                for p, (value, (lo, hi)) in enumerate(zip(row, ranges, strict=True)):
+                    if not lo <= value < hi:
+                        raise ValueError(f"token at position {p} outside its allowed range [{lo}, {hi})")
+            return
         ranges = self._ranges
         bad = (ids < ranges[:, 0]) | (ids >= ranges[:, 1])
         if bool(bad.any()):
             p = int(bad.any(0).nonzero()[0])
             lo, hi = self.allowed_range(p)
             raise ValueError(f"token at position {p} outside its allowed range [{lo}, {hi})")
+
+    @cached_property
+    def _range_list(self) -> list[tuple[int, int]]:
+        return [self.allowed_range(p) for p in range(self.tokens_per_query)]
 
 
 class BinVocab(_Vocab):
@@ -82,13 +95,18 @@ class BinVocab(_Vocab):
         bins = torch.clamp((frac * self.num_bins).floor().long(), 0, self.num_bins - 1)
         return bins + torch.arange(cmds.COMMAND_DIM) * self.num_bins
 
+    @cached_property
+    def _centres(self) -> torch.Tensor:
+        """[vocab_size]: what each id decodes to, its bin centre (discrete dims snapped)."""
+        bins = torch.arange(self.num_bins, dtype=torch.float32)[:, None].expand(-1, cmds.COMMAND_DIM)
+        x = self._low + (bins + 0.5) / self.num_bins * (self._high - self._low)
+        return cmds.snap_discrete_tensor(x).t().reshape(-1).contiguous()  # id 256 d + b
+
     def decode(self, ids: torch.Tensor) -> torch.Tensor:
-        """[B, 12] ids -> [B, 1, 12] physical (bin centres, discrete dims snapped)."""
+        """[B, 12] ids -> [B, 1, 12] physical (bin centres, discrete dims snapped): one lookup."""
         ids = torch.as_tensor(ids).long().cpu()
         self.check(ids)
-        bins = ids - torch.arange(cmds.COMMAND_DIM) * self.num_bins
-        x = self._low + (bins.float() + 0.5) / self.num_bins * (self._high - self._low)
-        return cmds.snap_discrete_tensor(x)[:, None, :]
+        return self._centres.take(ids)[:, None, :]
 
 
 class ACDVocab(_Vocab):

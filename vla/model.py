@@ -226,17 +226,23 @@ def colour_match_map(images: torch.Tensor, rgb: torch.Tensor, named: torch.Tenso
     how close each pixel's colour is to the named one, brightness divided out (each RGB over
     its largest channel: shading scales a surface's RGB, this ratio stays), a Gaussian of
     width COLOUR_MATCH_SIGMA; zero where the instruction names no colour."""
-    return colour_match_planes(images.permute(0, 3, 1, 2).float(), rgb, named)
+    return colour_match_planes(images.permute(0, 3, 1, 2).float(), chromaticity(rgb), named)
 
 
-def colour_match_planes(planes: torch.Tensor, rgb: torch.Tensor, named: torch.Tensor) -> torch.Tensor:
+def chromaticity(rgb: torch.Tensor) -> torch.Tensor:
+    """[..., 3] RGB over its largest channel: what `colour_match_planes` compares, brightness divided out."""
+    return rgb / rgb.amax(dim=-1, keepdim=True).clamp(min=1e-3)
+
+
+def colour_match_planes(planes: torch.Tensor, target: torch.Tensor, named: torch.Tensor) -> torch.Tensor:
     """`colour_match_map` of the frame as float channel planes [B, 3, H, W] (0-255), the form the
-    image encoder already holds. Over planes the reductions over 3 channels run along a long axis
-    instead of a 3-long inner one (quicker per query, the same values)."""
+    image encoder already holds, for the named colours' `chromaticity` [B, 3] (the instruction's
+    alone: computed once per instruction, `ImageEncoder.conditioning`). Over planes the
+    reductions over 3 channels run along a long axis instead of a 3-long inner one (quicker
+    per query, the same values)."""
     x = planes.contiguous() / 255.0
     value = x.amax(dim=1, keepdim=True)
     pixel = x / value.clamp(min=1e-3)
-    target = rgb / rgb.amax(dim=-1, keepdim=True).clamp(min=1e-3)
     d2 = (pixel - target[:, :, None, None]).square().sum(1)
     light = (value[:, 0] / COLOUR_MATCH_DARK).clamp(max=1.0)
     return torch.exp(-d2 / (2 * COLOUR_MATCH_SIGMA**2)) * light * named[:, None, None]
@@ -295,7 +301,8 @@ class ImageEncoder(nn.Module):
 
     def conditioning(self, text: torch.Tensor | None, fold: bool = False) -> dict:
         """What the encoder takes from the instruction alone: the FiLM scales and shifts of each
-        conv stage ("film": the factor 1 + scale, the shift) and the named colour ("colour").
+        conv stage ("film": the factor 1 + scale, the shift) and the named colour ("colour": its
+        `chromaticity` and the flag that one is named).
         Separate from `forward` so that a planner computes it once per instruction, not once
         per query (`VLAModel.text_features`). With `fold` (one instruction, weights that no
         longer change) also "convs": each conv's weight and bias with its FiLM folded in (the
@@ -314,7 +321,8 @@ class ImageEncoder(nn.Module):
         if self.colour_match:
             if text is None:
                 raise ValueError("this image encoder matches the named colour: pass the instruction embedding")
-            out["colour"] = named_colour(text)
+            rgb, named = named_colour(text)
+            out["colour"] = (chromaticity(rgb), named)
         return out
 
     def forward(
@@ -388,6 +396,9 @@ class FrozenWeights:
     conv (None where the backbone reads the image tokens themselves)."""
 
     summary_image_weight: torch.Tensor | None
+    # [1, 1, hidden]: the BOS row's input, the same in every answer (None where it carries the
+    # told latency, `latency_every_row`)
+    bos_row: torch.Tensor | None = None
 
 
 class VLAModel(nn.Module):
@@ -480,8 +491,12 @@ class VLAModel(nn.Module):
 
     @torch.no_grad()
     def frozen_weights(self) -> FrozenWeights:
-        """A snapshot of what `text_features` folds with, from the current weights."""
-        return FrozenWeights(self.summary_image_weight() if self.folds_summary else None)
+        """A snapshot of what `text_features` folds with and of the BOS row, from the current weights."""
+        bos = torch.full((1, 1), self.bos_id, dtype=torch.long, device=self.action_embed.weight.device)
+        return FrozenWeights(
+            self.summary_image_weight() if self.folds_summary else None,
+            None if self.cfg.latency_every_row else self.embed_answer(bos, 0),
+        )
 
     def _summary_grid_weight(self) -> torch.Tensor:
         """The image summary's first layer's weight on the image tokens, [out, token, channel]."""
@@ -515,6 +530,17 @@ class VLAModel(nn.Module):
     ) -> torch.Tensor:
         """The backbone's prefix tokens; `latency` [B] (control steps) with latency_input_steps > 0.
         `text_emb`: the instruction embedding, or its `text_features` computed before."""
+        parts = self.prefix_parts(images, text_emb, proprio, latency)
+        return parts[0] + parts[1] + parts[2] if self.cfg.fused_prefix else torch.cat(parts, dim=1)
+
+    def prefix_parts(
+        self,
+        images: torch.Tensor,
+        text_emb: torch.Tensor | TextFeatures,
+        proprio: torch.Tensor,
+        latency: torch.Tensor | None = None,
+    ) -> list[torch.Tensor]:
+        """`prefix` before its tokens [B, 1 or more, hidden] are joined."""
         text = text_emb if isinstance(text_emb, TextFeatures) else self.text_features(text_emb)
         if self.proprio_keep is not None:
             proprio = proprio * self.proprio_keep
@@ -532,9 +558,7 @@ class VLAModel(nn.Module):
                 parts.append(image)
             if self.cfg.image_summary:
                 parts.append(self.summary(torch.cat([image.flatten(1), text.emb], dim=1))[:, None])
-        if self.cfg.fused_prefix:
-            return parts[0] + parts[1] + parts[2]
-        return torch.cat(parts, dim=1)
+        return parts
 
     def latency_vector(self, latency: torch.Tensor | None) -> torch.Tensor:
         """[B, hidden] embedding of the told latency (control steps, clamped to latency_input_steps)."""
@@ -595,8 +619,10 @@ class VLAModel(nn.Module):
         timings: dict | None = None,
         latency=None,
         return_stop: bool = False,
+        frozen: FrozenWeights | None = None,
     ):
         """Greedy constrained decoding with the KV cache: position p only picks ids in allowed[p].
+        `frozen`: this model's `frozen_weights()`, whose BOS row it then reuses.
 
         Returns the ids [B, T]; with `return_stop` (needs stop_head) also the stop flags [B, N]."""
         if return_stop and not self.cfg.stop_head:
@@ -605,9 +631,16 @@ class VLAModel(nn.Module):
         dev = images.device
         t0 = time.perf_counter()
         cache = DynamicCache()
-        bos = torch.full((b, 1), self.bos_id, dtype=torch.long, device=dev)
         row_latency = self.row_latency(latency)
-        x = self.backbone_input(self.prefix(images, text_emb, proprio, latency), self.embed_answer(bos, 0, row_latency))
+        if frozen is not None and frozen.bos_row is not None:
+            bos_row = frozen.bos_row.expand(b, -1, -1)
+        else:
+            bos = torch.full((b, 1), self.bos_id, dtype=torch.long, device=dev)
+            bos_row = self.embed_answer(bos, 0, row_latency)
+        if self.cfg.fused_prefix:
+            x = self.backbone_input(self.prefix(images, text_emb, proprio, latency), bos_row)
+        else:  # backbone_input(prefix, BOS) in one join
+            x = torch.cat([*self.prefix_parts(images, text_emb, proprio, latency), bos_row], dim=1)
         hidden = self.backbone(inputs_embeds=x, cache=cache, use_cache=True).last_hidden_state[:, -1]
         stop = stop_flags(self.stop_head(hidden)) if return_stop else None
         t1 = time.perf_counter()

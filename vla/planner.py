@@ -51,14 +51,25 @@ def build(cfg: VLAConfig, tokenizer_source=None):
 
 
 def answer(
-    model: VLAModel, vocab, images, text, proprio, allowed, latency=None, timings: dict | None = None
+    model: VLAModel,
+    vocab,
+    images,
+    text,
+    proprio,
+    allowed,
+    latency=None,
+    timings: dict | None = None,
+    frozen: FrozenWeights | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """One decoded answer per frame: (token ids [B, T], commands [B, N, 12] physical units).
-    With a stop head the commands' terminate flag is the head's, not the tokens'."""
+    With a stop head the commands' terminate flag is the head's, not the tokens'. `frozen`:
+    the model's `frozen_weights()`, for a planner whose weights no longer change."""
     if not model.cfg.stop_head:
-        ids = model.generate(images, text, proprio, allowed, timings, latency=latency)
+        ids = model.generate(images, text, proprio, allowed, timings, latency=latency, frozen=frozen)
         return ids, vocab.decode(ids.cpu())
-    ids, stop = model.generate(images, text, proprio, allowed, timings, latency=latency, return_stop=True)
+    ids, stop = model.generate(
+        images, text, proprio, allowed, timings, latency=latency, return_stop=True, frozen=frozen
+    )
     commands = vocab.decode(ids.cpu())
     commands[..., TERMINATE] = stop.cpu().to(commands.dtype)
     return ids, commands
@@ -103,6 +114,7 @@ class Planner:
         self.trained_fingerprint: str | None = None  # the tokens it was trained on (from its file)
         self.tokenizer_file: Path | None = None  # the tokenizer it decodes with, if not the shipped one
         self._text_cache: dict[str, TextFeatures] = {}
+        self._latency_tensors: dict[int, torch.Tensor] = {}
         self._frozen: FrozenWeights | None = None
         self.weights_changed()
 
@@ -190,7 +202,10 @@ class Planner:
         if not self.reads_latency:
             return None
         steps = self.latency_steps if self.latency_steps is not None else int(self.info.get("target_shift_steps", 0))
-        return torch.tensor([steps], device=self.device)
+        told = self._latency_tensors.get(steps)
+        if told is None:  # one tensor per delay, made once: a few ops less per answer
+            told = self._latency_tensors[steps] = torch.tensor([steps], device=self.device)
+        return told
 
     @property
     def previous_frame_steps(self) -> int:
@@ -243,7 +258,7 @@ class Planner:
         prop = torch.as_tensor(np.asarray(proprio, dtype=np.float32), device=self.device)[None]
         timings: dict[str, float] = {}
         latency = self._latency_input()
-        ids, decoded = answer(self.model, self.vocab, img, text, prop, self.allowed, latency, timings)
+        ids, decoded = answer(self.model, self.vocab, img, text, prop, self.allowed, latency, timings, self._frozen)
         commands = decoded[0].numpy().astype(np.float64)
         info = {
             "tokens": int(ids.shape[1]),
