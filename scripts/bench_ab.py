@@ -242,6 +242,34 @@ def interleave(trees: dict[str, Path], blocks: int, queries: int, threads: int, 
     return summary
 
 
+def describe_runs(side: str, s: dict) -> str:
+    return (
+        f"{side:5s} {s['tree']}\n  speed-ups {', '.join(f'{x:.2f}' for x in s['speedups'])}\n"
+        f"  median {s['speedup_median']:.2f}, {s['runs_at_target']} of {s['runs']} at >= {TARGET:g}; "
+        f"quart {s['quart_latency_ms']:.1f} ms (prefill {s['quart_prefill_ms']:.2f}, per token "
+        f"{s['quart_per_token_ms']:.2f}), quart-online-10 {s['quart-online-10_latency_ms']:.1f} ms "
+        f"(prefill {s['quart-online-10_prefill_ms']:.2f}, per token {s['quart-online-10_per_token_ms']:.2f})"
+    )
+
+
+def describe_blocks(side: str, s: dict) -> str:
+    return (
+        f"{side:5s} {s['tree']}: speed-up {s['speedup']:.2f} (per-block median "
+        f"{s['speedup_block_median']:.2f}), quart {s['quart_latency_ms']:.2f} ms, "
+        f"quart-online-10 {s['quart-online-10_latency_ms']:.2f} ms"
+    )
+
+
+def paired_line(pairs: dict, unit: str) -> str:
+    """The paired summary (`paired` or `paired_blocks`, counted in `unit`) as one line."""
+    return (
+        f"paired (other - base, {pairs[unit]} {unit}): speed-up {pairs['speedup_difference_median']:+.2f} "
+        f"in the median ({pairs['speedup_difference_mean']:+.2f} mean), higher in {pairs[f'{unit}_other_higher']}; "
+        f"answers quart {pairs['quart_latency_ms_difference_median']:+.2f} ms, "
+        f"quart-online-10 {pairs['quart-online-10_latency_ms_difference_median']:+.2f} ms"
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--base", required=True, help="git revision to compare against")
@@ -269,49 +297,24 @@ def main() -> None:
         tmp = out / "interleave.json.tmp"
         tmp.write_text(json.dumps(summary, indent=1))
         tmp.replace(out / "interleave.json")
-        if args.json:
-            print(json.dumps(summary, indent=1))
-            return
-        pairs = summary.pop("paired")
-        for side, s in summary.items():
-            print(
-                f"{side:5s} {s['tree']}: speed-up {s['speedup']:.2f} (per-block median "
-                f"{s['speedup_block_median']:.2f}), quart {s['quart_latency_ms']:.2f} ms, "
-                f"quart-online-10 {s['quart-online-10_latency_ms']:.2f} ms"
-            )
-        print(
-            f"paired (other - base, {pairs['blocks']} blocks): speed-up {pairs['speedup_difference_median']:+.2f} "
-            f"in the median ({pairs['speedup_difference_mean']:+.2f} mean), higher in {pairs['blocks_other_higher']}; "
-            f"answers quart {pairs['quart_latency_ms_difference_median']:+.2f} ms, "
-            f"quart-online-10 {pairs['quart-online-10_latency_ms_difference_median']:+.2f} ms"
-        )
-        return
-    extra = shlex.split(args.bench_args)
-    runs: dict[str, list[dict]] = {"base": [], "other": []}
-    for i, side in run_order(args.pairs):
-        result = bench_once(trees[side], out / f"{side}_{i}.json", args.queries, extra)
-        runs[side].append(result)
-        print(f"pair {i} {side}: speed-up {result['quart-online-10']['speedup_vs_quart']:.2f}", file=sys.stderr)
-    summary = {side: {"tree": str(trees[side]), **summarize(rs)} for side, rs in runs.items()}
-    summary["paired"] = paired(runs["base"], runs["other"])
+        unit, describe = "blocks", describe_blocks
+    else:
+        extra = shlex.split(args.bench_args)
+        runs: dict[str, list[dict]] = {"base": [], "other": []}
+        for i, side in run_order(args.pairs):
+            result = bench_once(trees[side], out / f"{side}_{i}.json", args.queries, extra)
+            runs[side].append(result)
+            print(f"pair {i} {side}: speed-up {result['quart-online-10']['speedup_vs_quart']:.2f}", file=sys.stderr)
+        summary = {side: {"tree": str(trees[side]), **summarize(rs)} for side, rs in runs.items()}
+        summary["paired"] = paired(runs["base"], runs["other"])
+        unit, describe = "pairs", describe_runs
     if args.json:
         print(json.dumps(summary, indent=1))
         return
     pairs = summary.pop("paired")
     for side, s in summary.items():
-        print(
-            f"{side:5s} {s['tree']}\n  speed-ups {', '.join(f'{x:.2f}' for x in s['speedups'])}\n"
-            f"  median {s['speedup_median']:.2f}, {s['runs_at_target']} of {s['runs']} at >= {TARGET:g}; "
-            f"quart {s['quart_latency_ms']:.1f} ms (prefill {s['quart_prefill_ms']:.2f}, per token "
-            f"{s['quart_per_token_ms']:.2f}), quart-online-10 {s['quart-online-10_latency_ms']:.1f} ms "
-            f"(prefill {s['quart-online-10_prefill_ms']:.2f}, per token {s['quart-online-10_per_token_ms']:.2f})"
-        )
-    print(
-        f"paired (other - base, {pairs['pairs']} pairs): speed-up {pairs['speedup_difference_median']:+.2f} "
-        f"in the median ({pairs['speedup_difference_mean']:+.2f} mean), higher in {pairs['pairs_other_higher']}; "
-        f"answers quart {pairs['quart_latency_ms_difference_median']:+.2f} ms, "
-        f"quart-online-10 {pairs['quart-online-10_latency_ms_difference_median']:+.2f} ms"
-    )
+        print(describe(side, s))
+    print(paired_line(pairs, unit))
 
 
 if __name__ == "__main__":
