@@ -215,7 +215,7 @@ class ACDModel(nn.Module):
         """A snapshot of the current decoder as a `FrozenDecoder` whose output is
         ``clamp(decode_tokens(tokens), -1, 1) * out_scale + out_shift`` (per command dimension,
         `out_scale` > 0; default: the normalised units, clamped): the tokenizer passes its
-        denormalisation. 13.6 MB at the shipped chunk-10 size (its table), built in well under a second."""
+        denormalisation. 13.6 MB at the shipped chunk-10 size (its table), built in 0.07 s on 2 cores."""
         cfg, dev = self.cfg, self.from_latent.weight.device
         n, k, d = cfg.chunk_len, cfg.kernel_size, cmds.COMMAND_DIM
         scale = torch.ones(d, device=dev) if out_scale is None else torch.as_tensor(out_scale, device=dev).float()

@@ -189,5 +189,5 @@ def load_tokenizer(chunk_len_or_path: int | str | Path = 10, device: str = "cpu"
         raise TokenizerError(f"{path}: weights do not match the ACD model: {exc}") from exc
     tok = ACDTokenizer(model, device)
     tok.info = blob.get("info", {})
-    tok.frozen_decoder()  # at load (about 0.2 s at chunk 10 on 2 cores), not in the first query's latency
+    tok.frozen_decoder()  # at load (0.07 s at chunk 10 on 2 cores), not in the first query's latency
     return tok
