@@ -110,11 +110,8 @@ class FrozenDecoder:
         for i, (weight, bias) in enumerate(self.convs):
             x = F.gelu(h)
             c = x.shape[1] // (n + k - 1)  # padded time-major: N + k - 1 rows of c channels
-            windows = (
-                x.as_strided((n, k * c), (c, 1), x.storage_offset()) if b == 1 else x.view(b, -1, c).unfold(1, k, 1)
-            )
-            if b != 1:  # [B, N, c, k] -> rows of window order (step, channel)
-                windows = windows.transpose(2, 3).reshape(b * n, k * c)
+            # window t: rows t .. t + k - 1 of the map, contiguous in memory (order step, channel)
+            windows = x.as_strided((b, n, k * c), (x.shape[1], c, 1), x.storage_offset()).reshape(b * n, k * c)
             h = F.linear(windows, weight, bias)  # [B N, out]
             if i + 1 < len(self.convs):
                 h = F.pad(h.view(b, n, -1), (0, 0, (k - 1) // 2, k // 2)).view(b, -1)

@@ -1407,8 +1407,9 @@ def test_frozen_bos_row_answers_as_the_embedding_does():
             torch.nn.init.normal_(model.latency_embed.weight)  # zero-initialised: the latency would go untested
             frozen = model.frozen_weights()
             assert (frozen.bos_row is None) == every_row
-            plain = model.generate(images, text, proprio, model_allowed(vocab), latency=latency)
-            reused = model.generate(images, text, proprio, model_allowed(vocab), latency=latency, frozen=frozen)
+            allowed = [vocab.allowed_range(p) for p in range(vocab.tokens_per_query)]
+            plain = model.generate(images, text, proprio, allowed, latency=latency)
+            reused = model.generate(images, text, proprio, allowed, latency=latency, frozen=frozen)
         assert torch.equal(plain, reused)
     cfg = VLAConfig(**TINY, image_summary=True, backbone_grid=False)
     model = VLAModel(cfg, vocab.vocab_size, vocab.tokens_per_query).eval()
@@ -1418,10 +1419,6 @@ def test_frozen_bos_row_answers_as_the_embedding_does():
         model.action_embed.weight.add_(1.0)
     planner.weights_changed()
     torch.testing.assert_close(planner._frozen.bos_row, before + 1.0)
-
-
-def model_allowed(vocab) -> list[tuple[int, int]]:
-    return [vocab.allowed_range(p) for p in range(vocab.tokens_per_query)]
 
 
 def test_colour_match_map_over_channel_planes_equals_the_per_pixel_formula():

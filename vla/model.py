@@ -530,17 +530,6 @@ class VLAModel(nn.Module):
     ) -> torch.Tensor:
         """The backbone's prefix tokens; `latency` [B] (control steps) with latency_input_steps > 0.
         `text_emb`: the instruction embedding, or its `text_features` computed before."""
-        parts = self.prefix_parts(images, text_emb, proprio, latency)
-        return parts[0] + parts[1] + parts[2] if self.cfg.fused_prefix else torch.cat(parts, dim=1)
-
-    def prefix_parts(
-        self,
-        images: torch.Tensor,
-        text_emb: torch.Tensor | TextFeatures,
-        proprio: torch.Tensor,
-        latency: torch.Tensor | None = None,
-    ) -> list[torch.Tensor]:
-        """`prefix` before its tokens [B, 1 or more, hidden] are joined."""
         text = text_emb if isinstance(text_emb, TextFeatures) else self.text_features(text_emb)
         if self.proprio_keep is not None:
             proprio = proprio * self.proprio_keep
@@ -558,7 +547,9 @@ class VLAModel(nn.Module):
                 parts.append(image)
             if self.cfg.image_summary:
                 parts.append(self.summary(torch.cat([image.flatten(1), text.emb], dim=1))[:, None])
-        return parts
+        if self.cfg.fused_prefix:
+            return parts[0] + parts[1] + parts[2]
+        return torch.cat(parts, dim=1)
 
     def latency_vector(self, latency: torch.Tensor | None) -> torch.Tensor:
         """[B, hidden] embedding of the told latency (control steps, clamped to latency_input_steps)."""
@@ -637,10 +628,7 @@ class VLAModel(nn.Module):
         else:
             bos = torch.full((b, 1), self.bos_id, dtype=torch.long, device=dev)
             bos_row = self.embed_answer(bos, 0, row_latency)
-        if self.cfg.fused_prefix:
-            x = self.backbone_input(self.prefix(images, text_emb, proprio, latency), bos_row)
-        else:  # backbone_input(prefix, BOS) in one join
-            x = torch.cat([*self.prefix_parts(images, text_emb, proprio, latency), bos_row], dim=1)
+        x = self.backbone_input(self.prefix(images, text_emb, proprio, latency), bos_row)
         hidden = self.backbone(inputs_embeds=x, cache=cache, use_cache=True).last_hidden_state[:, -1]
         stop = stop_flags(self.stop_head(hidden)) if return_stop else None
         t1 = time.perf_counter()
