@@ -711,6 +711,33 @@ def test_answer_parts_times_each_part_without_changing_the_answers(capsys, load_
     assert all(result["quart-online-10"][f"{k}_us"] > 0 for k in parts.PARTS if k != "rest")
 
 
+def test_fp16_products_script_answers_as_fp32_and_times_each_mode(capsys, load_script):
+    """scripts/fp16_products.py: its fp32 mode is the planner as shipped; the fp16-weight modes
+    compute with the same weights (a layer whose weights are not fp16 values is refused) and give
+    the same token ids on its check queries; every mode is timed for both planners."""
+    script = load_script("fp16_products")
+    plain, swapped = load_planner("quart-online-10"), load_planner("quart-online-10")
+    swaps = script.fp16_products(swapped)
+    assert len(swaps) == 4 * 7  # 4 layers of q, k, v, o, gate, up, down
+    rng = np.random.default_rng(4)
+    image, proprio = rng.integers(0, 255, (64, 64, 3), dtype=np.uint8), rng.normal(size=23).astype(np.float32)
+    expected, _ = plain.act_raw(image, "go to the red ball", proprio)
+    np.testing.assert_array_equal(swapped.act_raw(image, "go to the red ball", proprio)[0], expected)
+    layer = FewRowLinear(8, 4)
+    with torch.no_grad():
+        layer.weight.fill_(0.1)  # not an fp16 value
+    with pytest.raises(ValueError, match="not fp16 values"):
+        script._Fp16Products(layer)
+
+    script.main(["--blocks", "1", "--warmup", "0", "--check-queries", "4", "--no-tune-kernels", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    for variant in ("quart", "quart-online-10"):
+        for mode in ("fp16_prefill", "fp16"):
+            assert out["same_answers"][variant][mode]["same_token_ids"] == 4
+        assert set(out["answer_ms"][variant]) == {"fp32", "fp16_prefill", "fp16"}
+    assert all(v > 1 for v in out["speedup_vs_quart"].values())
+
+
 def test_bench_ab_alternates_the_trees_and_summarises_each(load_script, tmp_path):
     """scripts/bench_ab.py runs the two trees A-B, B-A, ... and summarises each tree's runs and
     the pairs' differences; an unknown base revision is a clear error before any bench runs."""
