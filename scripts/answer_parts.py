@@ -13,6 +13,12 @@ as it is. `rest` is everything else of the answer (the prefix's small MLPs, the 
 products and argmax, input checks). The planners' kernels are tuned first
 (`Planner.tune_kernels`, as `vla.bench` does); their queries alternate in blocks
 of 10, as in `vla.bench`. Prints medians in microseconds per answer (JSON with `--json`).
+
+`--image-channels 16,32,64` also times a twin of each planner whose image encoder has those conv
+widths (`model.image_channels`; the shipped files have 32,64,128), built from the planner's config
+with random weights: an answer's time does not depend on the weights' values, so this measures,
+without training, how much of the fixed part a narrower encoder would save and what that does to
+the speed-up. The twins (named `<variant> image <widths>`) take their turns in the same blocks.
 """
 
 from __future__ import annotations
@@ -22,11 +28,12 @@ import json
 import time
 from collections import defaultdict
 from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 import torch
 
-from vla.planner import Planner, load_planner
+from vla.planner import Planner, build, load_planner
 
 PARTS = ("image_encoder", "backbone_prefill", "backbone_step", "action_decode", "rest", "total")
 
@@ -71,12 +78,31 @@ def record_answer(current: dict[str, list[float]], total: float, out: dict[str, 
         values.clear()
 
 
+def image_twin(planner: Planner, channels: tuple[int, int, int], seed: int = 0) -> Planner:
+    """A planner of `planner`'s config and vocabulary with these image-encoder widths and random
+    weights (its tokenizer the shipped one of its chunk length): for timing only."""
+    torch.manual_seed(seed)
+    model, vocab = build(replace(planner.model.cfg, image_channels=channels))
+    return Planner(model, vocab, text_encoder=planner.text)
+
+
+def parse_channels(text: str) -> tuple[int, int, int]:
+    try:
+        widths = tuple(int(c) for c in text.split(","))
+    except ValueError:
+        widths = ()
+    if len(widths) != 3 or min(widths) < 1:
+        raise argparse.ArgumentTypeError(f"expected three positive widths like 16,32,64, got {text!r}")
+    return widths  # type: ignore[return-value]
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--variants", default="quart,quart-online-10", help="variant names or planner .pt files")
     parser.add_argument("--blocks", type=int, default=20, help="blocks of 10 answers per planner")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--no-tune-kernels", action="store_true")
+    parser.add_argument("--image-channels", type=parse_channels, default=None, help="also time twins of these widths")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     if args.blocks < 1:
@@ -84,6 +110,9 @@ def main(argv: list[str] | None = None) -> None:
 
     torch.set_num_threads(args.threads)
     planners = {v: load_planner(v) for v in args.variants.split(",")}
+    twin = None if args.image_channels is None else "image " + ",".join(map(str, args.image_channels))
+    if twin is not None:
+        planners |= {f"{v} {twin}": image_twin(p, args.image_channels) for v, p in list(planners.items())}
     kernels = {v: None if args.no_tune_kernels else p.tune_kernels()["kernels"] for v, p in planners.items()}
     rng = np.random.default_rng(0)
     size = next(iter(planners.values())).model.cfg.image_size
@@ -111,17 +140,19 @@ def main(argv: list[str] | None = None) -> None:
         }
         for v, t in times.items()
     }
-    if "quart" in out and "quart-online-10" in out:
-        q, o = out["quart"], out["quart-online-10"]
-        out["speedup_vs_quart_of_medians"] = 10 * q["total_us"] / o["total_us"]
+    for suffix in ("", f" {twin}") if twin else ("",):
+        if f"quart{suffix}" in out and f"quart-online-10{suffix}" in out:
+            q, o = out[f"quart{suffix}"], out[f"quart-online-10{suffix}"]
+            key = "speedup_vs_quart_of_medians" + (f" {twin}" if suffix else "")
+            out[key] = 10 * q["total_us"] / o["total_us"]
     if args.json:
         print(json.dumps(out))
         return
     for v, r in out.items():
         if isinstance(r, dict):
             print(v, " ".join(f"{k}={r[f'{k}_us']:.0f}" for k in PARTS), f"steps={r['backbone_steps']}")
-    if "speedup_vs_quart_of_medians" in out:
-        print(f"speed-up of the median answers: {out['speedup_vs_quart_of_medians']:.2f}")
+    for key in (k for k in out if k.startswith("speedup_vs_quart_of_medians")):
+        print(f"{key.replace('speedup_vs_quart_of_medians', 'speed-up of the median answers')}: {out[key]:.2f}")
 
 
 if __name__ == "__main__":

@@ -96,6 +96,31 @@ def test_model_overfits_a_tiny_dataset():
     assert (ids == targets).float().mean() > 0.95
 
 
+def test_image_channels_set_the_encoder_widths_and_survive_a_checkpoint(tmp_path):
+    """model.image_channels: the three conv stages' widths, validated in configs and overrides,
+    kept in the planner file (a file without the key, as the shipped ones, loads the default)."""
+    from locomotion.config import ConfigError
+    from vla.train import VLARunConfig
+
+    vocab = BinVocab()
+    cfg = VLAConfig(variant="quart", **TINY, image_channels=[8, 16, 24])
+    assert cfg.image_channels == (8, 16, 24)
+    model = VLAModel(cfg, vocab.vocab_size, vocab.tokens_per_query)
+    assert [c.out_channels for c in model.image.convs] == [8, 16, 24] and model.image.out.in_channels == 24
+    save_planner(tmp_path / "p.pt", model)
+    loaded = load_planner(tmp_path / "p.pt")
+    assert loaded.model.cfg.image_channels == (8, 16, 24)
+    image, proprio = np.zeros((64, 64, 3), np.uint8), np.zeros(23, np.float32)
+    assert loaded.act_raw(image, "go to the red ball", proprio)[0].shape == (1, 12)
+    assert VLAConfig().image_channels == (32, 64, 128)
+    assert load_planner("quart").model.cfg.image_channels == (32, 64, 128)  # the shipped files predate the key
+    cfg = load_config(VLARunConfig, "configs/vla_quick.yaml", ["model.image_channels=[4,8,12]"])
+    assert cfg.model.image_channels == (4, 8, 12)
+    for bad in ("[4,8]", "[4,0,8]", "[4,8.5,12]", "16"):
+        with pytest.raises(ConfigError, match="image_channels"):
+            load_config(VLARunConfig, "configs/vla_quick.yaml", [f"model.image_channels={bad}"])
+
+
 def test_wrong_variant_or_corrupt_checkpoint_is_clear_error(tmp_path):
     vocab = BinVocab()
     model = VLAModel(VLAConfig(variant="quart", **TINY), vocab.vocab_size, vocab.tokens_per_query)
@@ -709,6 +734,16 @@ def test_answer_parts_times_each_part_without_changing_the_answers(capsys, load_
     assert result["quart"]["backbone_steps"] == 11 and result["quart-online-10"]["backbone_steps"] == 3
     assert result["speedup_vs_quart_of_medians"] > 1
     assert all(result["quart-online-10"][f"{k}_us"] > 0 for k in parts.PARTS if k != "rest")
+    twin = parts.image_twin(load_planner("quart-online-10"), (8, 16, 32))
+    assert [c.out_channels for c in twin.model.image.convs] == [8, 16, 32]
+    assert twin.act_raw(image, "go to the red ball", proprio)[0].shape == (10, 12)
+    args = ["--variants", "quart,quart-online-10", "--blocks", "1", "--no-tune-kernels", "--json"]
+    parts.main([*args, "--image-channels", "8,16,32"])
+    result = json.loads(capsys.readouterr().out)
+    assert result["quart-online-10 image 8,16,32"]["backbone_steps"] == 3
+    assert result["speedup_vs_quart_of_medians image 8,16,32"] > 1 and "speedup_vs_quart_of_medians" in result
+    with pytest.raises(SystemExit):
+        parts.main([*args, "--image-channels", "8,16"])
 
 
 def test_fp16_products_script_answers_as_fp32_and_times_each_mode(capsys, load_script):

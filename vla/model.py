@@ -104,6 +104,11 @@ class VLAConfig:
     mlp: int = 768
     image_size: int = 64
     image_tokens_side: int = 4  # image becomes side x side tokens
+    # the image encoder's three conv stages' widths. Its convolutions are about a third of the
+    # fixed part of an answer that both vocabularies pay (BENCHMARKS.md, "The fixed part of an
+    # answer"); halved, they took about 0.5 ms off an answer on an AMD EPYC (`scripts/answer_parts.py
+    # --image-channels 16,32,64`, random weights: speed only; "Today's machine (2026-12-23)")
+    image_channels: tuple[int, int, int] = (32, 64, 128)
     text_encoder: str = "minilm"  # vla.text.ENCODERS; "minilm+colour" adds the named colour's RGB
     text_dim: int = 384  # the encoder's output size (388 for "minilm+colour")
     proprio_dim: int = 23
@@ -187,6 +192,10 @@ class VLAConfig:
             raise ValueError("hidden must be divisible by heads")
         if self.image_size % self.image_tokens_side:
             raise ValueError("image_size must be divisible by image_tokens_side")
+        widths = tuple(self.image_channels)
+        if len(widths) != 3 or any(isinstance(c, bool) or not isinstance(c, int) or c < 1 for c in widths):
+            raise ValueError(f"image_channels must be three positive integer widths, got {self.image_channels}")
+        self.image_channels = widths  # a tuple however given (a list from JSON): configs compare equal
         if not self.backbone_grid and not self.image_summary:
             raise ValueError("backbone_grid: false needs image_summary: true (the backbone reads only the summary)")
         if self.latency_input_steps < 0:
@@ -272,9 +281,10 @@ class ImageEncoder(nn.Module):
         pool: str = "avg",
         colour_match: bool = False,
         motion: bool = False,
+        channels: tuple[int, int, int] = (32, 64, 128),
     ) -> None:
         super().__init__()
-        chans = (32, 64, 128)
+        chans = tuple(channels)
         self.colour_match = colour_match  # one more input channel from the text's named colour (vla.text)
         self.motion = motion  # three more: current - earlier frame
         self.in_channels = 6 if motion else 3
@@ -417,6 +427,7 @@ class VLAModel(nn.Module):
             pool=cfg.image_pool,
             colour_match=cfg.colour_match,
             motion=bool(cfg.previous_frame_steps),
+            channels=cfg.image_channels,
         )
         self.text_proj = nn.Sequential(nn.Linear(cfg.text_dim, h), nn.GELU(), nn.Linear(h, h))
         if cfg.image_summary:
