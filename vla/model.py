@@ -107,7 +107,8 @@ class VLAConfig:
     # the image encoder's three conv stages' widths. Its convolutions are about a third of the
     # fixed part of an answer that both vocabularies pay (BENCHMARKS.md, "The fixed part of an
     # answer"); halved, they took about 0.5 ms off an answer on an AMD EPYC (`scripts/answer_parts.py
-    # --image-channels 16,32,64`, random weights: speed only; "Today's machine (2026-12-23)")
+    # --image-channels 16,32,64`), but a quart-online-10 trained so lost 0.02-0.03 in the closed
+    # loop, most of it in distinguish (BENCHMARKS.md, "Today's machine, and a narrower image encoder")
     image_channels: tuple[int, int, int] = (32, 64, 128)
     text_encoder: str = "minilm"  # vla.text.ENCODERS; "minilm+colour" adds the named colour's RGB
     text_dim: int = 384  # the encoder's output size (388 for "minilm+colour")
