@@ -33,6 +33,7 @@ from dataclasses import replace
 import numpy as np
 import torch
 
+from vla.model import VLAConfig
 from vla.planner import Planner, build, load_planner
 
 PARTS = ("image_encoder", "backbone_prefill", "backbone_step", "action_decode", "rest", "total")
@@ -87,13 +88,11 @@ def image_twin(planner: Planner, channels: tuple[int, int, int], seed: int = 0) 
 
 
 def parse_channels(text: str) -> tuple[int, int, int]:
+    """`16,32,64` -> (16, 32, 64), checked as `VLAConfig` checks `image_channels`."""
     try:
-        widths = tuple(int(c) for c in text.split(","))
-    except ValueError:
-        widths = ()
-    if len(widths) != 3 or min(widths) < 1:
-        raise argparse.ArgumentTypeError(f"expected three positive widths like 16,32,64, got {text!r}")
-    return widths  # type: ignore[return-value]
+        return VLAConfig(image_channels=tuple(int(c) for c in text.split(","))).image_channels
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"{text!r}: {exc}") from exc
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -140,11 +139,10 @@ def main(argv: list[str] | None = None) -> None:
         }
         for v, t in times.items()
     }
-    for suffix in ("", f" {twin}") if twin else ("",):
-        if f"quart{suffix}" in out and f"quart-online-10{suffix}" in out:
-            q, o = out[f"quart{suffix}"], out[f"quart-online-10{suffix}"]
-            key = "speedup_vs_quart_of_medians" + (f" {twin}" if suffix else "")
-            out[key] = 10 * q["total_us"] / o["total_us"]
+    for suffix in [""] if twin is None else ["", f" {twin}"]:
+        q, o = out.get(f"quart{suffix}"), out.get(f"quart-online-10{suffix}")
+        if q is not None and o is not None:
+            out[f"speedup_vs_quart_of_medians{suffix}"] = 10 * q["total_us"] / o["total_us"]
     if args.json:
         print(json.dumps(out))
         return
