@@ -19,6 +19,14 @@ widths (`model.image_channels`; the shipped files have 32,64,128), built from th
 with random weights: an answer's time does not depend on the weights' values, so this measures,
 without training, how much of the fixed part a narrower encoder would save and what that does to
 the speed-up. The twins (named `<variant> image <widths>`) take their turns in the same blocks.
+
+`--tokenizer FILE` (an ACD tokenizer file, e.g. a fresh `acd.train` run with another number of
+tokens per chunk) likewise times a random-weight twin of each ACD planner of that chunk length
+decoding with it: its tokens per chunk set the backbone steps of an answer, so this measures
+what a tokenizer would do to the speed-up before a planner is trained on it. With both flags a
+twin has both changes (named `<variant> image <widths> tokenizer <file stem>`); quart has no
+tokenizer, so its twin then differs only in the widths, and with `--tokenizer` alone the speed-up
+of the twins is taken against the planner quart itself.
 """
 
 from __future__ import annotations
@@ -29,10 +37,12 @@ import time
 from collections import defaultdict
 from collections.abc import Callable
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import torch
 
+from acd import TokenizerError, load_tokenizer
 from vla.model import VLAConfig
 from vla.planner import Planner, build, load_planner
 
@@ -79,12 +89,45 @@ def record_answer(current: dict[str, list[float]], total: float, out: dict[str, 
         values.clear()
 
 
-def image_twin(planner: Planner, channels: tuple[int, int, int], seed: int = 0) -> Planner:
-    """A planner of `planner`'s config and vocabulary with these image-encoder widths and random
-    weights (its tokenizer the shipped one of its chunk length): for timing only."""
+def twin(
+    planner: Planner,
+    channels: tuple[int, int, int] | None = None,
+    tokenizer: Path | None = None,
+    seed: int = 0,
+) -> Planner:
+    """A planner of `planner`'s config with random weights and, where given, these image-encoder
+    widths and this ACD tokenizer file (else the shipped tokenizer of its chunk length; quart
+    takes none): for timing only."""
+    cfg = planner.model.cfg if channels is None else replace(planner.model.cfg, image_channels=channels)
     torch.manual_seed(seed)
-    model, vocab = build(replace(planner.model.cfg, image_channels=channels))
+    model, vocab = build(cfg, tokenizer if cfg.variant != "quart" else None)
     return Planner(model, vocab, text_encoder=planner.text)
+
+
+def twins(
+    planners: dict[str, Planner], channels: tuple[int, int, int] | None, tokenizer: Path | None
+) -> tuple[str | None, dict[str, Planner]]:
+    """The twins `main` times beside `planners` and the suffix that names them (None: no twin
+    asked for). With a tokenizer only the planners it can serve are twinned: the ACD ones of its
+    chunk length, and quart too where the widths change."""
+    if channels is None and tokenizer is None:
+        return None, {}
+    parts = [] if channels is None else ["image " + ",".join(map(str, channels))]
+    chunk = None
+    if tokenizer is not None:
+        parts.append(f"tokenizer {tokenizer.stem}")
+        chunk = load_tokenizer(tokenizer).chunk_len
+    suffix = " ".join(parts)
+
+    def served(p: Planner) -> bool:
+        if p.name == "quart":
+            return channels is not None
+        return chunk is None or chunk == p.vocab.commands_per_query
+
+    chosen = {v: p for v, p in planners.items() if served(p)}
+    if tokenizer is not None and all(p.name == "quart" for p in chosen.values()):
+        raise ValueError(f"--tokenizer {tokenizer}: no ACD planner here reads its chunks of {chunk} commands")
+    return suffix, {f"{v} {suffix}": twin(p, channels, tokenizer) for v, p in chosen.items()}
 
 
 def parse_channels(text: str) -> tuple[int, int, int]:
@@ -102,6 +145,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--no-tune-kernels", action="store_true")
     parser.add_argument("--image-channels", type=parse_channels, default=None, help="also time twins of these widths")
+    parser.add_argument("--tokenizer", type=Path, default=None, help="also time twins decoding with this ACD tokenizer")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     if args.blocks < 1:
@@ -109,9 +153,11 @@ def main(argv: list[str] | None = None) -> None:
 
     torch.set_num_threads(args.threads)
     planners = {v: load_planner(v) for v in args.variants.split(",")}
-    twin = None if args.image_channels is None else "image " + ",".join(map(str, args.image_channels))
-    if twin is not None:
-        planners |= {f"{v} {twin}": image_twin(p, args.image_channels) for v, p in list(planners.items())}
+    try:
+        suffix, extra = twins(planners, args.image_channels, args.tokenizer)
+    except (ValueError, TokenizerError) as exc:
+        parser.error(str(exc))
+    planners |= extra
     kernels = {v: None if args.no_tune_kernels else p.tune_kernels()["kernels"] for v, p in planners.items()}
     rng = np.random.default_rng(0)
     size = next(iter(planners.values())).model.cfg.image_size
@@ -139,10 +185,10 @@ def main(argv: list[str] | None = None) -> None:
         }
         for v, t in times.items()
     }
-    for suffix in [""] if twin is None else ["", f" {twin}"]:
-        q, o = out.get(f"quart{suffix}"), out.get(f"quart-online-10{suffix}")
+    for key in [""] if suffix is None else ["", f" {suffix}"]:
+        q, o = out.get(f"quart{key}", out.get("quart")), out.get(f"quart-online-10{key}")
         if q is not None and o is not None:
-            out[f"speedup_vs_quart_of_medians{suffix}"] = 10 * q["total_us"] / o["total_us"]
+            out[f"speedup_vs_quart_of_medians{key}"] = 10 * q["total_us"] / o["total_us"]
     if args.json:
         print(json.dumps(out))
         return

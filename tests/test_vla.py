@@ -709,10 +709,11 @@ def test_first_frame_probe_script_runs(capsys, load_script):
     assert 0.0 <= out["test_turn_accuracy"] <= 1.0
 
 
-def test_answer_parts_times_each_part_without_changing_the_answers(capsys, load_script):
+def test_answer_parts_times_each_part_without_changing_the_answers(capsys, load_script, tmp_path):
     """scripts/answer_parts.py wraps a planner's image encoder, backbone and decode: the answers
     stay the same, the first backbone call per answer is the prefill and the others the decode
-    steps (11 for quart's 12 tokens, 3 for quart-online-10's 4), and the parts sum to the answer."""
+    steps (11 for quart's 12 tokens, 3 for quart-online-10's 4), and the parts sum to the answer.
+    Its twins have the widths and the tokenizer asked for."""
     parts = load_script("answer_parts")
     rng = np.random.default_rng(3)
     image = rng.integers(0, 255, (64, 64, 3), dtype=np.uint8)
@@ -734,7 +735,7 @@ def test_answer_parts_times_each_part_without_changing_the_answers(capsys, load_
     assert result["quart"]["backbone_steps"] == 11 and result["quart-online-10"]["backbone_steps"] == 3
     assert result["speedup_vs_quart_of_medians"] > 1
     assert all(result["quart-online-10"][f"{k}_us"] > 0 for k in parts.PARTS if k != "rest")
-    twin = parts.image_twin(load_planner("quart-online-10"), (8, 16, 32))
+    twin = parts.twin(load_planner("quart-online-10"), (8, 16, 32))
     assert [c.out_channels for c in twin.model.image.convs] == [8, 16, 32]
     assert twin.act_raw(image, "go to the red ball", proprio)[0].shape == (10, 12)
     args = ["--variants", "quart,quart-online-10", "--blocks", "1", "--no-tune-kernels", "--json"]
@@ -744,6 +745,23 @@ def test_answer_parts_times_each_part_without_changing_the_answers(capsys, load_
     assert result["speedup_vs_quart_of_medians image 8,16,32"] > 1 and "speedup_vs_quart_of_medians" in result
     with pytest.raises(SystemExit):
         parts.main([*args, "--image-channels", "8,16"])
+    # a tokenizer of 3 tokens per chunk of 10: 2 decode steps per answer; quart takes no tokenizer
+    torch.manual_seed(0)
+    three = ACDConfig(
+        chunk_len=10, latent_steps=1, num_quantizers=3, dim=16, hidden=16, codebook_size=32, kmeans_init=False
+    )
+    ACDTokenizer(ACDModel(three)).save(tmp_path / "tok3.pt")
+    commands, info = parts.twin(load_planner("quart-online-10"), tokenizer=tmp_path / "tok3.pt").act_raw(
+        image, "go to the red ball", proprio
+    )
+    assert commands.shape == (10, 12) and info["tokens"] == 3
+    parts.main([*args, "--tokenizer", str(tmp_path / "tok3.pt")])
+    result = json.loads(capsys.readouterr().out)
+    assert result["quart-online-10 tokenizer tok3"]["backbone_steps"] == 2 and "quart tokenizer tok3" not in result
+    assert result["speedup_vs_quart_of_medians tokenizer tok3"] > 1
+    tiny_acd_vocab(5, 1).tok.save(tmp_path / "tok5.pt")
+    with pytest.raises(SystemExit):  # no quart-online-5 among the planners
+        parts.main([*args, "--tokenizer", str(tmp_path / "tok5.pt")])
 
 
 def test_fp16_products_script_answers_as_fp32_and_times_each_mode(capsys, load_script):
