@@ -72,6 +72,12 @@ class ACDTokenizer:
     def codebook_size(self) -> int:
         return self.cfg.codebook_size
 
+    def codebooks(self) -> torch.Tensor:
+        """[N_q, K, D] float32 on the CPU: each residual quantizer's codes. Their distances say
+        which tokens stand for nearby chunks (a planner's training can spread its targets over
+        them: `vla.actions`' `neighbour_targets`)."""
+        return torch.stack([layer.codebook.detach().float().cpu() for layer in self.model.rvq.layers])
+
     def normalize(self, chunks: torch.Tensor) -> torch.Tensor:
         low, high = _LOW.to(chunks.device), _HIGH.to(chunks.device)
         return 2.0 * (chunks - low) / (high - low) - 1.0

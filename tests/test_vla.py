@@ -1,4 +1,5 @@
 import json
+import math
 import os
 import subprocess
 import sys
@@ -55,6 +56,59 @@ def test_acd_round_trip_inside_the_vocab():
     torch.testing.assert_close(v.decode(ids), v.tok.decode(ids - v._offset_ids))
     with pytest.raises(ValueError, match="allowed range"):
         v.decode(torch.tensor([[0, 0, 0, 0]]))  # position 1 must be in codebook 1's range
+
+
+def test_neighbour_targets_spread_over_the_nearest_codes_of_the_same_codebook():
+    v = tiny_acd_vocab()
+    table = v.neighbour_targets(0.2, 3)
+    assert table.shape == (v.vocab_size, v.vocab_size)
+    torch.testing.assert_close(table.sum(1), torch.ones(v.vocab_size))
+    books = v.tok.codebooks()
+    for t in (0, 5, v.K + 7):  # codebook 0 twice, codebook 1 once
+        q, k = divmod(t, v.K)
+        row = table[t]
+        assert row[t] == pytest.approx(0.8) and (row > 0).sum() == 4
+        lo, hi = v.allowed_range(q)
+        assert row[:lo].sum() == 0 and row[hi:].sum() == 0  # never another codebook's ids
+        dist = (books[q] - books[q][k]).norm(dim=1)
+        dist[k] = math.inf
+        nearest = set((dist.topk(3, largest=False).indices + lo).tolist())
+        assert set(row.nonzero().flatten().tolist()) == nearest | {t}
+        # the nearer neighbour gets the larger share
+        order = sorted(nearest, key=lambda i: float(dist[i - lo]))
+        assert row[order[0]] >= row[order[1]] >= row[order[2]]
+    bins = BinVocab().neighbour_targets(0.2, 2)
+    assert bins[300].nonzero().flatten().tolist() == [299, 300, 301]  # the bins beside it, one dimension
+    assert bins[256].nonzero().flatten().tolist() == [256, 257, 258]  # a dimension's first bin: two above
+    with pytest.raises(ValueError, match="smoothing"):
+        v.neighbour_targets(1.0)
+    with pytest.raises(ValueError, match="neighbours"):
+        v.neighbour_targets(0.1, v.K)
+
+
+def test_code_smoothing_trains_on_the_soft_targets(tmp_path):
+    import vla.train as vt
+
+    make_fake_dataset(tmp_path / "ds")
+    over = [f"train.data={tmp_path / 'ds'}", f"train.log_root={tmp_path}", "train.code_smoothing=0.3"]
+    over += ["train.code_neighbours=2", "train.steps=3"]
+    cfg = load_config(vt.VLARunConfig, "configs/vla_quick.yaml", over)
+    run = vt.train(cfg)
+    assert load_planner(run / "planner.pt").info["code_smoothing"] == 0.3
+    # the loss is the cross-entropy against the table's rows; one-hot rows give the plain one
+    model, vocab = vt.build(cfg.model)
+    data = vt.PlannerData(cfg.train.data, vocab, vt.make_text_encoder(cfg.model.text_encoder))
+    b = data.batch(np.arange(4), "cpu", augment=False)
+    table = vocab.neighbour_targets(0.3, 2)
+    soft, logits, _ = vt.batch_loss(model, b, cfg.train, cfg.model, "cpu", table)
+    logp = torch.log_softmax(logits, -1)
+    torch.testing.assert_close(soft, -(table[b["targets"]] * logp).sum(-1).mean())
+    hard, _, _ = vt.batch_loss(model, b, cfg.train, cfg.model, "cpu", torch.eye(vocab.vocab_size))
+    plain, _, _ = vt.batch_loss(model, b, cfg.train, cfg.model, "cpu")
+    torch.testing.assert_close(hard, plain)
+    for bad in ("train.code_smoothing=1.0", "train.code_neighbours=0"):
+        with pytest.raises(ValueError, match="code_"):
+            load_config(vt.VLARunConfig, "configs/vla_quick.yaml", [bad])
 
 
 @pytest.mark.parametrize("variant", ["quart", "quart-online-10", "quart-online-5"])

@@ -14,6 +14,7 @@ vocab_size`` starts the answer. Position p of an answer may only hold the ids in
 
 from __future__ import annotations
 
+import math
 from functools import cached_property
 
 import numpy as np
@@ -40,6 +41,34 @@ class _Vocab:
     def accepts(self, trained_on: str) -> bool:
         """Whether a planner trained on the vocabulary with fingerprint `trained_on` is valid with this one."""
         return trained_on == self.fingerprint()
+
+    def code_points(self) -> list[tuple[int, torch.Tensor]]:
+        """(first id, [n, D] points) per group of ids that share an allowed range: how near two
+        ids' meanings lie, for `neighbour_targets`."""
+        raise NotImplementedError
+
+    def neighbour_targets(self, smoothing: float, neighbours: int = 8) -> torch.Tensor:
+        """[vocab_size, vocab_size] training targets: row t keeps 1 - `smoothing` on id t and
+        spreads `smoothing` over the `neighbours` ids of its group whose points lie nearest
+        (weights exp(-d^2 / d_1^2), d_1 the nearest one's distance). Why: cross-entropy on one-hot
+        targets counts a token that decodes to a nearby chunk as wrong as any other, and a
+        planner's command error is a distance, not a count."""
+        if not 0.0 <= smoothing < 1.0:
+            raise ValueError(f"smoothing must be in [0, 1), got {smoothing}")
+        size = self.vocab_size
+        table = torch.zeros(size, size)
+        for lo, points in self.code_points():
+            n = points.shape[0]
+            if not 1 <= neighbours < n:
+                raise ValueError(f"neighbours must be in [1, {n - 1}] (a group holds {n} ids), got {neighbours}")
+            d2 = torch.cdist(points.double(), points.double()).square()
+            d2.fill_diagonal_(math.inf)
+            near, idx = d2.topk(neighbours, dim=1, largest=False)
+            weights = torch.softmax(-near / near[:, :1].clamp_min(1e-12), dim=1).float()
+            rows = torch.arange(lo, lo + n)
+            table[rows[:, None], lo + idx] = smoothing * weights
+            table[rows, rows] = 1.0 - smoothing
+        return table
 
     @cached_property
     def _ranges(self) -> torch.Tensor:
@@ -88,6 +117,11 @@ class BinVocab(_Vocab):
     def fingerprint(self) -> str:
         return f"bins-{self.num_bins}"
 
+    def code_points(self) -> list[tuple[int, torch.Tensor]]:
+        """Per command dimension its bins, one apart."""
+        bins = torch.arange(self.num_bins, dtype=torch.float32)[:, None]
+        return [(d * self.num_bins, bins) for d in range(cmds.COMMAND_DIM)]
+
     def encode(self, chunks: torch.Tensor) -> torch.Tensor:
         """[B, 1, 12] physical -> [B, 12] ids."""
         x = torch.as_tensor(chunks, dtype=torch.float32)[:, 0]
@@ -127,6 +161,10 @@ class ACDVocab(_Vocab):
     def accepts(self, trained_on: str) -> bool:
         """Also the tokenizers this one's decoder was fine-tuned from: their tokens mean the same."""
         return super().accepts(trained_on) or trained_on in {f"acd-{f}" for f in self.tok.same_tokens_as()}
+
+    def code_points(self) -> list[tuple[int, torch.Tensor]]:
+        """Per codebook its codes in the tokenizer's latent space."""
+        return [(q * self.K, book) for q, book in enumerate(self.tok.codebooks())]
 
     def allowed_range(self, position: int) -> tuple[int, int]:
         q = position % self.nq

@@ -174,6 +174,13 @@ class VLATrainCfg(RunCfg):
     # file, and `vla.planner.load_planner` loads it from there wherever the shipped tokenizer's
     # tokens are not the ones it was trained on. "" = the shipped tokenizer.
     tokenizer: str = ""
+    # > 0: the token targets keep 1 - code_smoothing on the expert's token and spread
+    # code_smoothing over the code_neighbours tokens of its codebook (ACD) or dimension (bins)
+    # that lie nearest it (`vla.actions` neighbour_targets). Why: with three tokens per chunk a
+    # token stands for a whole chunk and is hit a fifth of the time; one-hot cross-entropy
+    # counts a near miss as wrong as any, the decoded-command error does not. 0 = one-hot.
+    code_smoothing: float = 0.0
+    code_neighbours: int = 8
 
     def __post_init__(self) -> None:
         from tasks import TASKS
@@ -203,6 +210,10 @@ class VLATrainCfg(RunCfg):
             raise ValueError(f"train.precision must be one of {PRECISIONS}, got {self.precision!r}")
         if not 0.0 <= self.ema_decay < 1.0:
             raise ValueError(f"train.ema_decay must be in [0, 1), got {self.ema_decay}")
+        if not 0.0 <= self.code_smoothing < 1.0:
+            raise ValueError(f"train.code_smoothing must be in [0, 1), got {self.code_smoothing}")
+        if self.code_neighbours < 1:
+            raise ValueError(f"train.code_neighbours must be >= 1, got {self.code_neighbours}")
         if self.start_seconds <= 0:
             raise ValueError(f"train.start_seconds must be > 0, got {self.start_seconds}")
         if self.tokenizer and not Path(self.tokenizer).is_file():
@@ -347,15 +358,22 @@ def pretrain_turn(
             writer.add_scalar("pretrain/turn_loss", loss.item(), k + 1)
 
 
-def batch_loss(net, b: dict, tc: VLATrainCfg, model_cfg: VLAConfig, device) -> tuple[torch.Tensor, torch.Tensor, dict]:
+def batch_loss(
+    net, b: dict, tc: VLATrainCfg, model_cfg: VLAConfig, device, soft_targets: torch.Tensor | None = None
+) -> tuple[torch.Tensor, torch.Tensor, dict]:
     """One batch's training loss: cross-entropy on the action tokens (teacher forcing), plus
     the weighted turn and stop heads' losses where the config has them. `tc.precision` as
-    run ("auto" resolved). Returns the loss, the token logits and the named extra losses
-    (logged as train/<name>)."""
+    run ("auto" resolved). `soft_targets` [V, V]: row t is the target distribution for token t
+    (`train.code_smoothing`); None = one-hot. Returns the loss, the token logits and the named
+    extra losses (logged as train/<name>)."""
     with autocast(device, tc.precision), training_attention(device, tc.precision):
         logits, heads = net(b["images"], b["text"], b["proprio"], b["targets"], aux=True, latency=b["latency"])
     logits, heads = logits.float(), {k: v.float() for k, v in heads.items()}
-    loss = torch.nn.functional.cross_entropy(logits.flatten(0, 1), b["targets"].flatten())
+    if soft_targets is None:
+        loss = torch.nn.functional.cross_entropy(logits.flatten(0, 1), b["targets"].flatten())
+    else:
+        target = soft_targets[b["targets"]]  # [B, T, V]
+        loss = -(target * torch.log_softmax(logits, dim=-1)).sum(-1).mean()
     parts = {}
     if tc.turn_weight > 0:
         keep = ~b["swapped"].to(device)
@@ -456,6 +474,9 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
             f"{len(val_data)} val samples, {world} process(es), {tc.precision} "
             f"(train.precision: {cfg.train.precision})"
         )
+    soft_targets = None  # train.code_smoothing's target rows, from the vocabulary's geometry
+    if tc.code_smoothing > 0:
+        soft_targets = vocab.neighbour_targets(tc.code_smoothing, tc.code_neighbours).to(device)
     opt = adamw(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     step, best, elapsed0 = 0, math.inf, 0.0
     schedule_steps = tc.steps  # the cosine's length: refitted at each validation with train.fit_to_budget
@@ -515,7 +536,7 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
             g["lr"] = lr_at(step, tc, schedule_steps)
         idx = sample_batch(rng, len(train_data), tc.batch_size, starts, tc.start_share)
         b = train_data.batch(idx, device, augment=tc.augment, gen=gen, **swap)
-        loss, logits, parts = batch_loss(net, b, tc, cfg.model, device)
+        loss, logits, parts = batch_loss(net, b, tc, cfg.model, device, soft_targets)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -557,6 +578,7 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
                     "target_shift_steps": tc.target_shift_steps,
                     "random_shift_share": tc.random_shift_share,
                     "ema_decay": tc.ema_decay,
+                    "code_smoothing": tc.code_smoothing,
                     "precision": tc.precision,
                     # which episodes were held out: vla.bench scores the same ones
                     "seed": tc.seed,
