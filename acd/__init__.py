@@ -2,7 +2,7 @@
 
 from acd import load_tokenizer
 tok = load_tokenizer(10)
-tokens = tok.encode(chunks)     # [B, 10, 12] physical -> LongTensor [B, 4]
+tokens = tok.encode(chunks)     # [B, 10, 12] physical -> LongTensor [B, 3]
 chunks = tok.decode(tokens)     # -> [B, 10, 12]
 """
 

@@ -1,7 +1,7 @@
 """`ACDTokenizer`: the frozen tokenizer API the planner uses.
 
 tok = load_tokenizer(10)                   # shipped acd/assets/acd_chunk10.pt
-tokens = tok.encode(chunks)                # [B, 10, 12] physical -> LongTensor [B, 4]
+tokens = tok.encode(chunks)                # [B, 10, 12] physical -> LongTensor [B, 3]
 chunks = tok.decode(tokens)                # -> [B, 10, 12] physical units, discrete dims exact
 """
 

@@ -2,7 +2,8 @@
 # command) on the shared backbone:  python -m vla.train --config configs/vla_quart-online-1.yaml
 # Since the thirty-ninth session (2026-12-20) configs/vla_quart-online-10.yaml's recipe as it is (read its
 # header for what each part is for), on the same data (data/quard, data/quard_dart), so that the variants
-# differ in their action vocabulary alone; but for the labels' shift: 2 ACD tokens take
+# differ in their action vocabulary alone, but for code_smoothing (quart-online-10's since the fiftieth
+# session, for its three-token chunks; not tried here) and the labels' shift: 2 ACD tokens take
 # 0.05 + 2 x 0.0375 = 0.125 s under fuyu-8b, which the closed loop tells the planner as 7 control steps
 # (the first step at or after the answer's arrival, `Planner.expect_latency`), so target_shift_steps 7.
 # Its steps too, 18000, since the forty-fifth session (2026-12-22; 13000 before, as quart-online-10's until

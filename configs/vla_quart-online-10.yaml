@@ -1,4 +1,4 @@
-# Planner variant quart-online-10 (QUART-Online: the shipped chunk-10 ACD tokenizer's 4 tokens per chunk of
+# Planner variant quart-online-10 (QUART-Online: the shipped chunk-10 ACD tokenizer's 3 tokens per chunk of
 # 10 commands) on the shared backbone:  python -m vla.train --config configs/vla_quart-online-10.yaml
 # It reads data/quard and data/quard_dart (go_avoid with its row of three balls, the default):
 #   python -m tasks.collect --out data/quard --tasks all --splits seen --episodes 100
@@ -11,6 +11,11 @@
 # - target_shift_steps, latency_input_steps, random_shift_share: a frame is labelled with the expert's
 #   commands from when its answer will run, and half of the frames with a random shift the planner is
 #   told, so one planner serves any latency ("Latency-shifted labels", "Telling the planner its latency").
+#   9: under fuyu-8b three tokens take 0.05 + 3 x 0.0375 = 0.1625 s, the 9th control step (10 for the four
+#   tokens of the tokenizer shipped until the fiftieth session).
+# - code_smoothing, code_neighbours: a fifth of each token's target goes to the 8 codes of its codebook that
+#   lie nearest it, so that a near miss costs less than a far one: with three tokens a token stands for a
+#   whole chunk ("Three tokens per chunk, with near misses counted").
 # - proprio_velocity, proprio_command false: it cannot copy the motion it is already in ("Hiding the
 #   measured velocity").
 # - instruction_swap on crawl and go_avoid: 30% of those frames carry another task's instruction, so the
@@ -25,13 +30,13 @@
 #   the image shows it, so that four training colours carry over to unseen ones ("A colour map").
 # - steps 18000 within max_minutes 45 ("Training longer", "quart-online-10 on 18000 steps"): on an Intel Xeon
 #   with AMX (bf16) all 18000 steps take 37.8 min; on a CPU without bf16 units (fp32) the budget stops the run
-#   between steps 10000 and 13300, before its cosine schedule ends. The shipped vla/assets/quart-online-10.pt
-#   is such a run: this file as it is, on the data of go_avoid's released bar, on an AMD EPYC (fp32), stopped
-#   by the budget at step 12667, the best validation step 12000 exported (forty-fourth session; the run
-#   repeats: the forty-third session's, stopped at 13308, exported the same step with the same val scores;
-#   "quart-online-10 cut at step 12000, released"). From the fortieth session to the forty-third the shipped
-#   file was the run stopped at 11784 (step 11500). Until then 13000 steps ("The released bar by default"),
-#   as configs/vla_quart-online-5.yaml and -1 ran until the forty-fifth session (18000 since).
+#   between steps 10000 and 13500, before its cosine schedule ends. The shipped vla/assets/quart-online-10.pt
+#   is such a run: this file as it is, on an AMD EPYC (fp32), stopped by the budget at step 13500, the best
+#   validation step 13500 exported (fiftieth session, "Three tokens per chunk, with near misses counted").
+#   From the forty-fourth session to the forty-ninth the shipped file was the four-token run stopped at
+#   12667 (step 12000); from the fortieth to the forty-third the one stopped at 11784 (step 11500). Until
+#   then 13000 steps ("The released bar by default"), as configs/vla_quart-online-5.yaml and -1 ran until
+#   the forty-fifth session (18000 since).
 #   configs/vla_quart.yaml trains the baseline with the same recipe (11000 steps: its steps are dearer).
 model:
   variant: quart-online-10
@@ -57,7 +62,9 @@ train:
   turn_pretrain_steps: 2500
   instruction_swap: 0.3
   instruction_swap_tasks: [crawl, go_avoid]
-  target_shift_steps: 10
+  target_shift_steps: 9
+  code_smoothing: 0.2
+  code_neighbours: 8
   random_shift_share: 0.5
   ema_decay: 0.999
   colour_synonyms: 0.5

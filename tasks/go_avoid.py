@@ -16,7 +16,8 @@ line in `release_time`, so it meets a robot that keeps its speed, fast or slow: 
 towards the ball buys no time to react (a slow robot is released on nearer). A robot that
 stands still never releases the ball and times out. 0.7-0.95 s is short enough that the
 expert behind quart's latency under fuyu-8b (0.5 s, one command per answer) runs into the
-ball and behind quart-online-10's (0.2 s, ten commands per answer) stops in time; 1.0 s
+ball and behind quart-online-10's (0.2 s, ten commands per answer; 0.16 s since its tokenizer
+writes three tokens) stops in time; 1.0 s
 lets half the late answers through (`scripts/lagged_expert.py`, BENCHMARKS.md). The learned
 planners lose about half the balls alike (quart-online-10 also without latency): in one
 64x64 frame the roll shows only as the ball's displacement from where it rested.

@@ -22,7 +22,7 @@ def test_shapes_for_every_preset(n, c):
 def test_presets_load():
     from acd.train import ACDRunConfig
 
-    for n, tokens in [(1, 2), (5, 2), (10, 4)]:
+    for n, tokens in [(1, 2), (5, 2), (10, 3)]:
         cfg = load_config(ACDRunConfig, f"configs/acd_chunk{n}.yaml")
         assert cfg.model.tokens_per_chunk == tokens
 

@@ -609,6 +609,7 @@ def test_shipped_planner_matches_its_config(variant):
     # the recipe's length and weight average too: a config edited without retraining is caught here
     assert planner.info.get("steps") == cfg.train.steps
     assert planner.info.get("ema_decay", 0.0) == cfg.train.ema_decay
+    assert planner.info.get("code_smoothing", 0.0) == cfg.train.code_smoothing
 
 
 def test_train_tasks_filter_is_checked_and_applied(tmp_path):
@@ -766,13 +767,13 @@ def test_first_frame_probe_script_runs(capsys, load_script):
 def test_answer_parts_times_each_part_without_changing_the_answers(capsys, load_script, tmp_path):
     """scripts/answer_parts.py wraps a planner's image encoder, backbone and decode: the answers
     stay the same, the first backbone call per answer is the prefill and the others the decode
-    steps (11 for quart's 12 tokens, 3 for quart-online-10's 4), and the parts sum to the answer.
+    steps (11 for quart's 12 tokens, 2 for quart-online-10's 3), and the parts sum to the answer.
     Its twins have the widths and the tokenizer asked for."""
     parts = load_script("answer_parts")
     rng = np.random.default_rng(3)
     image = rng.integers(0, 255, (64, 64, 3), dtype=np.uint8)
     proprio = rng.normal(size=23).astype(np.float32)
-    for variant, steps in (("quart", 11), ("quart-online-10", 3)):
+    for variant, steps in (("quart", 11), ("quart-online-10", 2)):
         plain, timed = load_planner(variant), load_planner(variant)
         current, out = parts.instrument(timed), defaultdict(list)
         for _ in range(2):
@@ -786,7 +787,7 @@ def test_answer_parts_times_each_part_without_changing_the_answers(capsys, load_
         assert 0 < named + sum(out["backbone_step"][:steps]) <= out["total"][0]
     parts.main(["--variants", "quart,quart-online-10", "--blocks", "1", "--no-tune-kernels", "--json"])
     result = json.loads(capsys.readouterr().out)
-    assert result["quart"]["backbone_steps"] == 11 and result["quart-online-10"]["backbone_steps"] == 3
+    assert result["quart"]["backbone_steps"] == 11 and result["quart-online-10"]["backbone_steps"] == 2
     assert result["speedup_vs_quart_of_medians"] > 1
     assert all(result["quart-online-10"][f"{k}_us"] > 0 for k in parts.PARTS if k != "rest")
     twin = parts.twin(load_planner("quart-online-10"), (8, 16, 32))
@@ -795,24 +796,25 @@ def test_answer_parts_times_each_part_without_changing_the_answers(capsys, load_
     args = ["--variants", "quart,quart-online-10", "--blocks", "1", "--no-tune-kernels", "--json"]
     parts.main([*args, "--image-channels", "8,16,32"])
     result = json.loads(capsys.readouterr().out)
-    assert result["quart-online-10 image 8,16,32"]["backbone_steps"] == 3
+    assert result["quart-online-10 image 8,16,32"]["backbone_steps"] == 2
     assert result["speedup_vs_quart_of_medians image 8,16,32"] > 1 and "speedup_vs_quart_of_medians" in result
     with pytest.raises(SystemExit):
         parts.main([*args, "--image-channels", "8,16"])
-    # a tokenizer of 3 tokens per chunk of 10: 2 decode steps per answer; quart takes no tokenizer
+    # a tokenizer of 4 tokens per chunk of 10 (2 x 2, the one shipped until the fiftieth session): 3 decode
+    # steps per answer; quart takes no tokenizer
     torch.manual_seed(0)
-    three = ACDConfig(
-        chunk_len=10, latent_steps=1, num_quantizers=3, dim=16, hidden=16, codebook_size=32, kmeans_init=False
+    four = ACDConfig(
+        chunk_len=10, latent_steps=2, num_quantizers=2, dim=16, hidden=16, codebook_size=32, kmeans_init=False
     )
-    ACDTokenizer(ACDModel(three)).save(tmp_path / "tok3.pt")
-    commands, info = parts.twin(load_planner("quart-online-10"), tokenizer=tmp_path / "tok3.pt").act_raw(
+    ACDTokenizer(ACDModel(four)).save(tmp_path / "tok4.pt")
+    commands, info = parts.twin(load_planner("quart-online-10"), tokenizer=tmp_path / "tok4.pt").act_raw(
         image, "go to the red ball", proprio
     )
-    assert commands.shape == (10, 12) and info["tokens"] == 3
-    parts.main([*args, "--tokenizer", str(tmp_path / "tok3.pt")])
+    assert commands.shape == (10, 12) and info["tokens"] == 4
+    parts.main([*args, "--tokenizer", str(tmp_path / "tok4.pt")])
     result = json.loads(capsys.readouterr().out)
-    assert result["quart-online-10 tokenizer tok3"]["backbone_steps"] == 2 and "quart tokenizer tok3" not in result
-    assert result["speedup_vs_quart_of_medians tokenizer tok3"] > 1
+    assert result["quart-online-10 tokenizer tok4"]["backbone_steps"] == 3 and "quart tokenizer tok4" not in result
+    assert result["speedup_vs_quart_of_medians tokenizer tok4"] > 1
     tiny_acd_vocab(5, 1).tok.save(tmp_path / "tok5.pt")
     with pytest.raises(SystemExit):  # no quart-online-5 among the planners
         parts.main([*args, "--tokenizer", str(tmp_path / "tok5.pt")])

@@ -122,7 +122,7 @@ class VLATrainCfg(RunCfg):
     # Label the frame at step s with the expert's commands from s + target_shift_steps on.
     # Under a latency of L control steps a query's answer is executed L steps after its
     # image was taken; trained on unshifted chunks the planner then acts on a world that
-    # has moved on (it over-turns). 10 = the fuyu-8b profile's 0.2 s for quart-online-10.
+    # has moved on (it over-turns). 9 = the fuyu-8b profile's 0.1625 s for quart-online-10's 3 tokens.
     target_shift_steps: int = 0
     # Share of the main loop's frames labelled a random 0..model.latency_input_steps steps on
     # instead of target_shift_steps, the planner told that shift as its latency (needs
