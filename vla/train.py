@@ -369,11 +369,9 @@ def batch_loss(
     with autocast(device, tc.precision), training_attention(device, tc.precision):
         logits, heads = net(b["images"], b["text"], b["proprio"], b["targets"], aux=True, latency=b["latency"])
     logits, heads = logits.float(), {k: v.float() for k, v in heads.items()}
-    if soft_targets is None:
-        loss = torch.nn.functional.cross_entropy(logits.flatten(0, 1), b["targets"].flatten())
-    else:
-        target = soft_targets[b["targets"]]  # [B, T, V]
-        loss = -(target * torch.log_softmax(logits, dim=-1)).sum(-1).mean()
+    # one id per token, or (train.code_smoothing) its row of target probabilities
+    target = b["targets"].flatten() if soft_targets is None else soft_targets[b["targets"].flatten()]
+    loss = torch.nn.functional.cross_entropy(logits.flatten(0, 1), target)
     parts = {}
     if tc.turn_weight > 0:
         keep = ~b["swapped"].to(device)
@@ -579,6 +577,7 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
                     "random_shift_share": tc.random_shift_share,
                     "ema_decay": tc.ema_decay,
                     "code_smoothing": tc.code_smoothing,
+                    "code_neighbours": tc.code_neighbours,
                     "precision": tc.precision,
                     # which episodes were held out: vla.bench scores the same ones
                     "seed": tc.seed,
