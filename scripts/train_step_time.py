@@ -2,6 +2,7 @@
 
     python scripts/train_step_time.py --config configs/vla_quart-online-10.yaml --optimizer default,fused --json
     python scripts/train_step_time.py --optimizer fused --attention sdpa,training --repeats 6 --json
+    python scripts/train_step_time.py --optimizer fused --compile off,on --repeats 6 --steps 40 --json
 
 For each optimiser and attention kernel (comma-separated; every pair run alternately `--repeats`
 times), `--steps` steps of
@@ -11,7 +12,9 @@ after `--warmup` untimed ones: the mean milliseconds of drawing the batch (with
 augmentation), the forward pass and loss, the backward pass, the optimiser step with
 gradient clipping, the weight-average update, and steps per second. `--attention`: "training"
 is the trainer's own choice (`vla.train.training_attention`: SDPA's math backend in float32 on a
-CPU), "sdpa" SDPA's default kernel (on a CPU its flash kernel). Precision as
+CPU), "sdpa" SDPA's default kernel (on a CPU its flash kernel). `--compile`: "on" runs the
+step's passes through `torch.compile` as `train.compile` does (compiled once, before the first
+run; the forward and backward parts are then the compiled graphs'). Precision as
 `train.precision` resolves on this machine. Throw-away timing loops gave these figures
 first (BENCHMARKS.md, "Planner training on a CPU without bf16 units").
 """
@@ -35,7 +38,7 @@ from vla.bench import cpu_model
 from vla.data import PlannerData
 from vla.planner import build
 from vla.text import COLOUR_VARIANTS, make_text_encoder
-from vla.train import VLARunConfig, batch_loss, episode_split, resolve_precision, sample_batch
+from vla.train import VLARunConfig, compiled_loss, episode_split, resolve_precision, sample_batch
 
 PARTS = ("batch_ms", "forward_ms", "backward_ms", "optimizer_ms", "average_ms")
 
@@ -53,6 +56,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--config", default="configs/vla_quart-online-10.yaml")
     parser.add_argument("--optimizer", default="default,fused")
     parser.add_argument("--attention", default="training", help="training (vla.train's choice), sdpa, or both")
+    parser.add_argument("--compile", default="off", help="off (eager), on (train.compile), or off,on")
     parser.add_argument("--steps", type=int, default=30)
     parser.add_argument("--warmup", type=int, default=5)
     parser.add_argument("--repeats", type=int, default=2)
@@ -67,11 +71,22 @@ def main(argv: list[str] | None = None) -> None:
     for kind in args.attention.split(","):
         if kind not in attentions:
             raise SystemExit(f"--attention: unknown kind {kind!r} (training, sdpa)")
-    # one label per (optimiser, attention) pair; the attention named only where more than one is timed
+    compiles = args.compile.split(",")
+    if any(c not in ("off", "on") for c in compiles):
+        raise SystemExit(f"--compile: off, on or off,on; got {args.compile!r}")
+    # one label per (optimiser, attention, compile); the attention and compile named only where more than one is timed
     kinds = [
-        (opt, att, opt if args.attention == "training" else f"{opt}+{att}_attention")
+        (
+            opt,
+            att,
+            comp,
+            opt
+            + (f"+{att}_attention" if args.attention != "training" else "")
+            + f"+compile_{comp}" * (len(compiles) > 1),
+        )
         for opt in args.optimizer.split(",")
         for att in args.attention.split(",")
+        for comp in compiles
     ]
     cfg = load_config(VLARunConfig, args.config, [])
     tc = cfg.train
@@ -105,9 +120,12 @@ def main(argv: list[str] | None = None) -> None:
     }
     gen = torch.Generator().manual_seed(tc.seed)
     rng = np.random.default_rng(tc.seed)
-    runs: dict[str, list[dict]] = {label: [] for _, _, label in kinds}
+    runs: dict[str, list[dict]] = {label: [] for *_, label in kinds}
+    # one loss function per compile setting, so that the compiled graph is built once
+    soft = vocab.neighbour_targets(tc.code_smoothing, tc.code_neighbours) if tc.code_smoothing > 0 else None
+    losses = {c: compiled_loss(model, replace(tc, compile=c == "on"), cfg.model, device, soft) for c in compiles}
     for _ in range(args.repeats):
-        for kind, attention, label in kinds:
+        for kind, attention, comp, label in kinds:
             vla.train.training_attention = attentions[attention]  # what batch_loss runs under
             opt = make_optimizer(kind, model, tc.lr, tc.weight_decay)
             ema = AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(tc.ema_decay)) if tc.ema_decay > 0 else None
@@ -122,7 +140,7 @@ def main(argv: list[str] | None = None) -> None:
                     **swap,
                 )
                 t1 = time.perf_counter()
-                loss, _, _ = batch_loss(model, b, tc, cfg.model, device)
+                loss, _, _ = losses[comp](b)
                 t2 = time.perf_counter()
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
@@ -144,6 +162,7 @@ def main(argv: list[str] | None = None) -> None:
         "precision": tc.precision,
         "threads": args.threads,
         "steps": args.steps,
+        "compile": args.compile,
         "runs": runs,
         "median": {kind: {key: float(np.median([r[key] for r in rs])) for key in rs[0]} for kind, rs in runs.items()},
         "processor": cpu_model(),

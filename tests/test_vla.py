@@ -4,7 +4,7 @@ import os
 import subprocess
 import sys
 from collections import defaultdict
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -407,14 +407,85 @@ def test_a_run_cut_by_its_budget_keeps_its_last_step_and_resumes(tmp_path, monke
         return len(calls) > 5
 
     monkeypatch.setattr(vt, "out_of_time", spent_after_five_steps)
+    validated = []
+    real_evaluate = vt.evaluate
+
+    def counted_evaluate(*args, **kwargs):
+        validated.append(1)
+        return real_evaluate(*args, **kwargs)
+
+    monkeypatch.setattr(vt, "evaluate", counted_evaluate)
     run = vt.train(load_config(vt.VLARunConfig, "configs/vla_quick.yaml", over))
     assert torch.load(run / "checkpoint.pt", weights_only=True)["step"] == 5  # validated at 3, cut at 5
+    assert len(validated) == 2  # step 3, and the cut step 5: its steps are scored, not lost
     out = capsys.readouterr().out
     assert "at step 5 of 8" in out and "--resume" in out
     assert load_planner(run / "planner.pt").info["steps"] == 8  # the recipe's, beside the exported step
     monkeypatch.setattr(vt, "out_of_time", real)
     vt.train(load_config(vt.VLARunConfig, "configs/vla_quick.yaml", over), resume=True)
     assert torch.load(run / "checkpoint.pt", weights_only=True)["step"] == 8
+
+
+def test_the_budget_keeps_back_time_for_the_cut_steps_validation(tmp_path, monkeypatch):
+    """With a clock at 1 s per training step and 10 s per validation, a 1-min budget stops the
+    main loop 1.5 validations early, so the cut step's validation ends inside the budget."""
+    import types
+
+    import vla.train as vt
+
+    make_fake_dataset(tmp_path / "ds")
+    clock = [0.0]
+    real_loss, real_evaluate = vt.batch_loss, vt.evaluate
+
+    def counted_loss(*args, **kwargs):
+        clock[0] += 1.0
+        return real_loss(*args, **kwargs)
+
+    def slow_evaluate(*args, **kwargs):
+        clock[0] += 10.0
+        return real_evaluate(*args, **kwargs)
+
+    monkeypatch.setattr(vt, "batch_loss", counted_loss)
+    monkeypatch.setattr(vt, "evaluate", slow_evaluate)
+    monkeypatch.setattr(vt, "time", types.SimpleNamespace(time=lambda: clock[0]))
+    over = [f"train.data={tmp_path / 'ds'}", f"train.log_root={tmp_path}", "train.steps=1000", "train.eval_every=10"]
+    run = vt.train(load_config(vt.VLARunConfig, "configs/vla_quick.yaml", [*over, "train.max_minutes=1.0"]))
+    # 10 steps + a 10-s validation = 20 s a block: step 20 at 40 s; the loop stops once past
+    # 60 - 1.5 * 10 = 45 s (step 26 at 46 s), and that step's validation ends at 56 s
+    assert torch.load(run / "checkpoint.pt", weights_only=True)["step"] == 26
+    assert clock[0] == 56.0
+    assert load_planner(run / "planner.pt").info["step"] in (10, 20, 26)
+
+
+def test_compiled_training_step_is_the_eager_one_and_falls_back_where_compiling_fails(tmp_path, monkeypatch, capsys):
+    """train.compile runs the main loop's passes through torch.compile: the first step's loss is
+    the eager step's to float rounding; where compiling fails the run warns and goes on eagerly."""
+    import vla.train as vt
+    from vla.data import PlannerData
+    from vla.planner import build
+    from vla.text import make_text_encoder
+
+    make_fake_dataset(tmp_path / "ds")
+    over = [f"train.data={tmp_path / 'ds'}", f"train.log_root={tmp_path}"]
+    cfg = load_config(vt.VLARunConfig, "configs/vla_quick.yaml", [*over, "train.compile=true"])
+    model = build_quick_model(cfg)
+    data = PlannerData(str(tmp_path / "ds"), build(cfg.model)[1], make_text_encoder(cfg.model.text_encoder))
+    b = data.batch(np.arange(8), "cpu")
+    eager = vt.compiled_loss(model, replace(cfg.train, compile=False), cfg.model, "cpu", None)(b)[0]
+    fast = vt.compiled_loss(model, cfg.train, cfg.model, "cpu", None)(b)[0]
+    assert torch.allclose(fast, eager, rtol=1e-4, atol=1e-5)
+
+    def broken_compiler(net, **kwargs):
+        def fails(*args, **kw):
+            raise RuntimeError("InductorError: no working C++ compiler found")
+
+        return fails
+
+    monkeypatch.setattr(vt.torch, "compile", broken_compiler)
+    run = vt.train(load_config(vt.VLARunConfig, "configs/vla_quick.yaml", [*over, "train.compile=true"]))
+    assert "compiling failed (RuntimeError: InductorError" in capsys.readouterr().out
+    assert torch.load(run / "checkpoint.pt", weights_only=True)["step"] == 6  # it trained eagerly
+    assert load_planner(run / "planner.pt").info["compile"] is True
 
 
 def test_fitted_schedule_takes_the_steps_the_budget_left_holds_at_the_pace_so_far():

@@ -8,8 +8,9 @@ Data: the successful `seen` episodes of `train.data` and of each root in `train.
 episode (the same seeded split for every variant, so `train.data`'s held-out episodes
 stay held out whatever is added). AdamW with warm-up + cosine decay, image augmentation.
 TensorBoard: loss, token accuracy, validation decoded-command MAE (normalised units).
-Checkpoints (atomic) every `eval_every` steps, `--resume`; the best validation MAE is
-exported to `train.export` (of the weight average, with `train.ema_decay` > 0).
+Checkpoints (atomic) every `eval_every` steps and where `train.max_minutes` stops the run
+(whose last step is validated too, in time kept back for it), `--resume`; the best validation
+MAE is exported to `train.export` (of the weight average, with `train.ema_decay` > 0).
 """
 
 from __future__ import annotations
@@ -181,6 +182,13 @@ class VLATrainCfg(RunCfg):
     # counts a near miss as wrong as any, the decoded-command error does not. 0 = one-hot.
     code_smoothing: float = 0.0
     code_neighbours: int = 8
+    # true: the main loop's forward and backward passes run through `torch.compile` (inductor;
+    # the turn pre-training, validation and export stay eager). Why: on a 2-core CPU without bf16
+    # units a step is 8-10% quicker (the FiLM, GELU and loss elementwise passes fused), which
+    # the 45-minute budget turns into more steps; on a GPU the usual gain. The first step pays
+    # the compilation (about a minute on a cold cache, inside the budget). Where compiling fails
+    # (no C++ compiler) the run says so and goes on eagerly.
+    compile: bool = False
 
     def __post_init__(self) -> None:
         from tasks import TASKS
@@ -422,10 +430,40 @@ def agree_on(value: int, device: torch.device, world: int) -> int:
     return int(flag.item())
 
 
-def out_of_time(started: float, budget_minutes: float, device: torch.device, world: int) -> bool:
-    """Whether the run's wall-clock budget is spent. Under DDP every rank takes rank 0's answer:
-    a rank that stopped alone would leave the others waiting in the gradient all-reduce."""
-    return bool(agree_on(int(time.time() - started > budget_minutes * 60), device, world))
+def out_of_time(
+    started: float, budget_minutes: float, device: torch.device, world: int, reserve_seconds: float = 0.0
+) -> bool:
+    """Whether the run's wall-clock budget is spent, `reserve_seconds` of it kept back (for the
+    last validation). Under DDP every rank takes rank 0's answer: a rank that stopped alone
+    would leave the others waiting in the gradient all-reduce."""
+    return bool(agree_on(int(time.time() - started > budget_minutes * 60 - reserve_seconds), device, world))
+
+
+# the budget kept back for the cut step's validation: this many times the longest validation so far
+VALIDATION_RESERVE = 1.5
+
+
+def compiled_loss(net, tc: VLATrainCfg, model_cfg: VLAConfig, device, soft_targets: torch.Tensor | None):
+    """`batch_loss` on `net`, run through `torch.compile` where `train.compile` asks. If the
+    first compiled step fails (e.g. no C++ compiler for inductor), the run warns and goes on
+    with the eager `net`: a genuine error then surfaces from the eager step."""
+    if not tc.compile:
+        return partial(batch_loss, net, tc=tc, model_cfg=model_cfg, device=device, soft_targets=soft_targets)
+    fast = torch.compile(net)
+    state = {"net": fast, "first": True}
+
+    def loss_fn(b: dict):
+        if not state["first"]:
+            return batch_loss(state["net"], b, tc, model_cfg, device, soft_targets)
+        state["first"] = False
+        try:
+            return batch_loss(fast, b, tc, model_cfg, device, soft_targets)
+        except Exception as exc:  # noqa: BLE001 - any compiler failure; the eager retry re-raises real errors
+            print(f"train.compile: compiling failed ({type(exc).__name__}: {str(exc).splitlines()[0][:200]}); eager")
+            state["net"] = net
+            return batch_loss(net, b, tc, model_cfg, device, soft_targets)
+
+    return loss_fn
 
 
 def train(cfg: VLARunConfig, resume: bool = False) -> Path:
@@ -518,23 +556,71 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
 
     if resume and step >= schedule_steps and rank == 0:
         print(f"--resume: nothing to do, the run ended its schedule at step {step} (train.steps: {tc.steps})")
+    longest_validation = 0.0  # seconds: the budget keeps VALIDATION_RESERVE times it for the cut step's
+
+    def validate() -> None:
+        """Score the weight average on the held-out frames, log it, export it if it is the best."""
+        nonlocal best, longest_validation
+        started = time.time()
+        metrics = evaluate(scored, val_data, vocab, device)
+        for k, v in metrics.items():
+            if not isinstance(v, dict):
+                writer.add_scalar(f"val/{k}", v, step)
+        if val_now is not None:
+            metrics_now = evaluate(scored, val_now, vocab, device)
+            for k in ("command_mae", "first_command_mae"):
+                writer.add_scalar(f"val_latency0/{k}", metrics_now[k], step)
+                metrics[f"latency0_{k}"] = metrics_now[k]
+        writer.flush()
+        info = {
+            "step": step,
+            "steps": tc.steps,  # the recipe's: a run cut by max_minutes exports a step below it
+            "schedule_steps": schedule_steps,  # the cosine's length as planned at this step
+            "fit_to_budget": tc.fit_to_budget,
+            "val": metrics,
+            "params": params,
+            "train_samples": len(train_data),
+            "wall_minutes": (elapsed0 + time.time() - t0) / 60,
+            "world_size": world,
+            "target_shift_steps": tc.target_shift_steps,
+            "random_shift_share": tc.random_shift_share,
+            "ema_decay": tc.ema_decay,
+            "code_smoothing": tc.code_smoothing,
+            "code_neighbours": tc.code_neighbours,
+            "precision": tc.precision,
+            "compile": tc.compile,
+            # which episodes were held out: vla.bench scores the same ones
+            "seed": tc.seed,
+            "val_fraction": tc.val_fraction,
+        }
+        if tc.tokenizer:  # as given, and absolute: found again from another directory
+            info["tokenizer_file"] = tc.tokenizer
+            info["tokenizer_file_resolved"] = str(Path(tc.tokenizer).resolve())
+        if metrics["command_mae"] < best:
+            best = metrics["command_mae"]
+            save_planner(run / "planner.pt", scored, info, vocab=vocab)
+        longest_validation = max(longest_validation, time.time() - started)
+
+    step_loss = compiled_loss(net, tc, cfg.model, device, soft_targets)
     loop_start, loop_step0 = time.time(), step  # the main loop's pace, for train.fit_to_budget
     while step < schedule_steps:
-        if out_of_time(t0 - elapsed0, tc.max_minutes, device, world):
+        if out_of_time(t0 - elapsed0, tc.max_minutes, device, world, VALIDATION_RESERVE * longest_validation):
             if rank == 0:
                 if step > 0:
-                    save_checkpoint()  # the steps since the last validation are kept for --resume
+                    if step % tc.eval_every:  # the steps since the last validation are scored too
+                        validate()
+                    save_checkpoint()  # and kept for --resume
                 print(
-                    f"time budget reached ({tc.max_minutes} min) at step {step} of {schedule_steps}: the export is "
-                    f"the best validated step so far; to finish, run the same command with --resume and a "
-                    f"larger train.max_minutes"
+                    f"time budget reached ({tc.max_minutes} min) at step {step} of {schedule_steps}: that step "
+                    f"was validated and the export is the best validated step; to finish, run the same command "
+                    f"with --resume and a larger train.max_minutes"
                 )
             break
         for g in opt.param_groups:
             g["lr"] = lr_at(step, tc, schedule_steps)
         idx = sample_batch(rng, len(train_data), tc.batch_size, starts, tc.start_share)
         b = train_data.batch(idx, device, augment=tc.augment, gen=gen, **swap)
-        loss, logits, parts = batch_loss(net, b, tc, cfg.model, device, soft_targets)
+        loss, logits, parts = step_loss(b)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -553,42 +639,7 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
             bar.set_postfix(loss=f"{loss.item():.3f}", acc=f"{acc:.2f}")
         if step % tc.eval_every == 0 or step == schedule_steps:
             if rank == 0:
-                metrics = evaluate(scored, val_data, vocab, device)
-                for k, v in metrics.items():
-                    if not isinstance(v, dict):
-                        writer.add_scalar(f"val/{k}", v, step)
-                if val_now is not None:
-                    metrics_now = evaluate(scored, val_now, vocab, device)
-                    for k in ("command_mae", "first_command_mae"):
-                        writer.add_scalar(f"val_latency0/{k}", metrics_now[k], step)
-                        metrics[f"latency0_{k}"] = metrics_now[k]
-                writer.flush()
-                info = {
-                    "step": step,
-                    "steps": tc.steps,  # the recipe's: a run cut by max_minutes exports a step below it
-                    "schedule_steps": schedule_steps,  # the cosine's length as planned at this step
-                    "fit_to_budget": tc.fit_to_budget,
-                    "val": metrics,
-                    "params": params,
-                    "train_samples": len(train_data),
-                    "wall_minutes": (elapsed0 + time.time() - t0) / 60,
-                    "world_size": world,
-                    "target_shift_steps": tc.target_shift_steps,
-                    "random_shift_share": tc.random_shift_share,
-                    "ema_decay": tc.ema_decay,
-                    "code_smoothing": tc.code_smoothing,
-                    "code_neighbours": tc.code_neighbours,
-                    "precision": tc.precision,
-                    # which episodes were held out: vla.bench scores the same ones
-                    "seed": tc.seed,
-                    "val_fraction": tc.val_fraction,
-                }
-                if tc.tokenizer:  # as given, and absolute: found again from another directory
-                    info["tokenizer_file"] = tc.tokenizer
-                    info["tokenizer_file_resolved"] = str(Path(tc.tokenizer).resolve())
-                if metrics["command_mae"] < best:
-                    best = metrics["command_mae"]
-                    save_planner(run / "planner.pt", scored, info, vocab=vocab)
+                validate()
             if tc.fit_to_budget and step < schedule_steps:  # the pace so far includes this validation
                 fitted = fitted_schedule_steps(
                     step,
