@@ -38,6 +38,9 @@
 #   then 13000 steps ("The released bar by default"), as configs/vla_quart-online-5.yaml and -1 ran until
 #   the forty-fifth session (18000 since).
 #   configs/vla_quart.yaml trains the baseline with the same recipe (11000 steps: its steps are dearer).
+# - compile true (since the fifty-first session): the main loop's passes through torch.compile, about 7% quicker
+#   steps on the AMD EPYC (fp32), the same validation curve step for step ("A compiled step, the cut step
+#   validated, and near misses counted more"); the shipped file was trained eagerly, before the key existed.
 model:
   variant: quart-online-10
   hidden: 256
@@ -75,5 +78,6 @@ train:
   batch_size: 64
   eval_every: 500
   max_minutes: 45.0
+  compile: true
   experiment: vla_quart-online-10
   export: vla/assets/quart-online-10.pt
