@@ -57,5 +57,6 @@ train:
   batch_size: 64
   eval_every: 500
   max_minutes: 45.0
+  compile: true  # since the fifty-first session; the shipped file trained eagerly (BENCHMARKS.md, "A compiled step")
   experiment: vla_quart
   export: vla/assets/quart.pt
