@@ -184,8 +184,9 @@ class VLATrainCfg(RunCfg):
     code_neighbours: int = 8
     # true: the main loop's forward and backward passes run through `torch.compile` (inductor;
     # the turn pre-training, validation and export stay eager). Why: on a 2-core CPU without bf16
-    # units a step is 8-10% quicker (the FiLM, GELU and loss elementwise passes fused), which
-    # the 45-minute budget turns into more steps; on a GPU the usual gain. The first step pays
+    # units a step is 7-9% quicker (the FiLM, GELU and loss elementwise passes fused), which
+    # the 45-minute budget turns into more steps (BENCHMARKS.md, "A compiled step"; not timed on a
+    # GPU or a bf16 CPU: `scripts/train_step_time.py --compile off,on` does). The first step pays
     # the compilation (about a minute on a cold cache, inside the budget). Where compiling fails
     # (no C++ compiler) the run says so and goes on eagerly.
     compile: bool = False
@@ -445,23 +446,26 @@ VALIDATION_RESERVE = 1.5
 
 def compiled_loss(net, tc: VLATrainCfg, model_cfg: VLAConfig, device, soft_targets: torch.Tensor | None):
     """`batch_loss` on `net`, run through `torch.compile` where `train.compile` asks. If the
-    first compiled step fails (e.g. no C++ compiler for inductor), the run warns and goes on
-    with the eager `net`: a genuine error then surfaces from the eager step."""
+    first compiled forward pass fails (e.g. no C++ compiler for inductor), the run warns and goes
+    on with the eager `net`: a genuine error then surfaces from the eager step."""
+    eager = partial(batch_loss, tc=tc, model_cfg=model_cfg, device=device, soft_targets=soft_targets)
     if not tc.compile:
-        return partial(batch_loss, net, tc=tc, model_cfg=model_cfg, device=device, soft_targets=soft_targets)
+        return partial(eager, net)
     fast = torch.compile(net)
-    state = {"net": fast, "first": True}
+    chosen = None  # fast once its first step ran, net if compiling failed
 
     def loss_fn(b: dict):
-        if not state["first"]:
-            return batch_loss(state["net"], b, tc, model_cfg, device, soft_targets)
-        state["first"] = False
+        nonlocal chosen
+        if chosen is not None:
+            return eager(chosen, b)
         try:
-            return batch_loss(fast, b, tc, model_cfg, device, soft_targets)
+            out = eager(fast, b)
         except Exception as exc:  # noqa: BLE001 - any compiler failure; the eager retry re-raises real errors
             print(f"train.compile: compiling failed ({type(exc).__name__}: {str(exc).splitlines()[0][:200]}); eager")
-            state["net"] = net
-            return batch_loss(net, b, tc, model_cfg, device, soft_targets)
+            chosen = net
+            return eager(net, b)
+        chosen = fast
+        return out
 
     return loss_fn
 
