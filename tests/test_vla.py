@@ -150,6 +150,31 @@ def test_model_overfits_a_tiny_dataset():
     assert (ids == targets).float().mean() > 0.95
 
 
+def test_a_prefix_computed_before_serves_teacher_forcing_and_decoding():
+    """Validation encodes each frame once and hands the prefix to both passes: the same logits
+    and answers as computing it inside, and the passes do read the prefix they are given."""
+    from vla.planner import answer
+
+    torch.manual_seed(0)
+    vocab = tiny_acd_vocab(10, 2)
+    cfg = VLAConfig(variant="quart-online-10", stop_head=True, **TINY)
+    model = VLAModel(cfg, vocab.vocab_size, vocab.tokens_per_query, vocab.commands_per_query).eval()
+    images = torch.randint(0, 255, (3, 64, 64, 3), dtype=torch.uint8)
+    text, proprio = torch.randn(3, 384), torch.randn(3, 23)
+    targets = torch.stack([torch.randint(*vocab.allowed_range(p), (3,)) for p in range(vocab.tokens_per_query)], 1)
+    allowed = [vocab.allowed_range(p) for p in range(vocab.tokens_per_query)]
+    with torch.no_grad():
+        prefix = model.prefix(images, text, proprio)
+        assert torch.equal(model(images, text, proprio, targets, prefix=prefix), model(images, text, proprio, targets))
+        ids, commands = answer(model, vocab, images, text, proprio, allowed, prefix=prefix)
+        ids_inside, commands_inside = answer(model, vocab, images, text, proprio, allowed)
+        assert torch.equal(ids, ids_inside) and torch.equal(commands, commands_inside)
+        other = model.prefix(images.flip(0), text.flip(0), proprio.flip(0))
+        assert not torch.allclose(
+            model(images, text, proprio, targets, prefix=other), model(images, text, proprio, targets)
+        )
+
+
 def test_image_channels_set_the_encoder_widths_and_survive_a_checkpoint(tmp_path):
     """model.image_channels: the three conv stages' widths, validated in configs and overrides,
     kept in the planner file (a file without the key, as the shipped ones, loads the default)."""

@@ -592,13 +592,15 @@ class VLAModel(nn.Module):
         x = self.action_embed(ids) + self.answer_pos(pos)[None]
         return x if row_latency is None else x + row_latency
 
-    def forward(self, images, text_emb, proprio, targets: torch.Tensor, aux: bool = False, latency=None):
+    def forward(self, images, text_emb, proprio, targets: torch.Tensor, aux: bool = False, latency=None, prefix=None):
         """Teacher forcing: logits [B, T, V] predicting `targets` [B, T]; with `aux`, also a dict
-        of the auxiliary heads' logits: "turn" [B] (image_summary), "stop" [B, N + 1] (stop_head)."""
+        of the auxiliary heads' logits: "turn" [B] (image_summary), "stop" [B, N + 1] (stop_head).
+        `prefix`: these frames' `prefix(...)` computed before (validation shares it with `generate`)."""
         b = targets.shape[0]
         bos = torch.full((b, 1), self.bos_id, dtype=torch.long, device=targets.device)
         answer_in = torch.cat([bos, targets[:, :-1]], dim=1)
-        prefix = self.prefix(images, text_emb, proprio, latency)
+        if prefix is None:
+            prefix = self.prefix(images, text_emb, proprio, latency)
         x = self.backbone_input(prefix, self.embed_answer(answer_in, 0, self.row_latency(latency)))
         hidden = self.backbone(inputs_embeds=x, use_cache=False).last_hidden_state
         answer = hidden[:, -targets.shape[1] :]  # answer[:, 0] is the BOS position's output
@@ -623,9 +625,11 @@ class VLAModel(nn.Module):
         latency=None,
         return_stop: bool = False,
         frozen: FrozenWeights | None = None,
+        prefix: torch.Tensor | None = None,
     ):
         """Greedy constrained decoding with the KV cache: position p only picks ids in allowed[p].
-        `frozen`: this model's `frozen_weights()`, whose BOS row it then reuses.
+        `frozen`: this model's `frozen_weights()`, whose BOS row it then reuses; `prefix`: these
+        frames' `prefix(...)` computed before.
 
         Returns the ids [B, T]; with `return_stop` (needs stop_head) also the stop flags [B, N]."""
         if return_stop and not self.cfg.stop_head:
@@ -640,7 +644,9 @@ class VLAModel(nn.Module):
         else:
             bos = torch.full((b, 1), self.bos_id, dtype=torch.long, device=dev)
             bos_row = self.embed_answer(bos, 0, row_latency)
-        x = self.backbone_input(self.prefix(images, text_emb, proprio, latency), bos_row)
+        if prefix is None:
+            prefix = self.prefix(images, text_emb, proprio, latency)
+        x = self.backbone_input(prefix, bos_row)
         hidden = self.backbone(inputs_embeds=x, cache=cache, use_cache=True).last_hidden_state[:, -1]
         stop = stop_flags(self.stop_head(hidden)) if return_stop else None
         t1 = time.perf_counter()

@@ -60,15 +60,17 @@ def answer(
     latency=None,
     timings: dict | None = None,
     frozen: FrozenWeights | None = None,
+    prefix: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """One decoded answer per frame: (token ids [B, T], commands [B, N, 12] physical units).
     With a stop head the commands' terminate flag is the head's, not the tokens'. `frozen`:
-    the model's `frozen_weights()`, for a planner whose weights no longer change."""
+    the model's `frozen_weights()`, for a planner whose weights no longer change; `prefix`:
+    the frames' `model.prefix(...)` where it was computed before."""
     if not model.cfg.stop_head:
-        ids = model.generate(images, text, proprio, allowed, timings, latency=latency, frozen=frozen)
+        ids = model.generate(images, text, proprio, allowed, timings, latency=latency, frozen=frozen, prefix=prefix)
         return ids, vocab.decode(ids.cpu())
     ids, stop = model.generate(
-        images, text, proprio, allowed, timings, latency=latency, return_stop=True, frozen=frozen
+        images, text, proprio, allowed, timings, latency=latency, return_stop=True, frozen=frozen, prefix=prefix
     )
     commands = vocab.decode(ids.cpu())
     commands[..., TERMINATE] = stop.cpu().to(commands.dtype)

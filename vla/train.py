@@ -275,11 +275,12 @@ def evaluate(model, data: PlannerData, vocab, device, max_samples: int = 1024) -
     turns = start_turn_agreement(model, data, vocab, device, allowed)
     for s in range(0, len(idx), 128):
         b = data.batch(idx[s : s + 128], device)
-        logits = model(b["images"], b["text"], b["proprio"], b["targets"], latency=b["latency"])
+        prefix = model.prefix(b["images"], b["text"], b["proprio"], b["latency"])  # one image encoding, two uses
+        logits = model(b["images"], b["text"], b["proprio"], b["targets"], latency=b["latency"], prefix=prefix)
         losses.append(torch.nn.functional.cross_entropy(logits.flatten(0, 1), b["targets"].flatten()).item())
         correct += int((logits.argmax(-1) == b["targets"]).sum())
         total += b["targets"].numel()
-        _, decoded = answer(model, vocab, b["images"], b["text"], b["proprio"], allowed, b["latency"])
+        _, decoded = answer(model, vocab, b["images"], b["text"], b["proprio"], allowed, b["latency"], prefix=prefix)
         err = np.abs(cmds.normalize(decoded.numpy()) - cmds.normalize(b["chunks"].numpy()))
         maes.append(err.mean())
         first.append(err[:, 0].mean())
