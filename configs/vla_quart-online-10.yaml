@@ -13,9 +13,10 @@
 #   told, so one planner serves any latency ("Latency-shifted labels", "Telling the planner its latency").
 #   9: under fuyu-8b three tokens take 0.05 + 3 x 0.0375 = 0.1625 s, the 9th control step (10 for the four
 #   tokens of the tokenizer shipped until the fiftieth session).
-# - code_smoothing, code_neighbours: a fifth of each token's target goes to the 8 codes of its codebook that
+# - code_smoothing, code_neighbours: 30% of each token's target goes to the 8 codes of its codebook that
 #   lie nearest it, so that a near miss costs less than a far one: with three tokens a token stands for a
-#   whole chunk ("Three tokens per chunk, with near misses counted").
+#   whole chunk ("Three tokens per chunk, with near misses counted"; 0.3 since the fifty-second session, 0.2
+#   before: "Near misses counted more, released").
 # - proprio_velocity, proprio_command false: it cannot copy the motion it is already in ("Hiding the
 #   measured velocity").
 # - instruction_swap on crawl and go_avoid: 30% of those frames carry another task's instruction, so the
@@ -30,9 +31,10 @@
 #   the image shows it, so that four training colours carry over to unseen ones ("A colour map").
 # - steps 18000 within max_minutes 45 ("Training longer", "quart-online-10 on 18000 steps"): on an Intel Xeon
 #   with AMX (bf16) all 18000 steps take 37.8 min; on a CPU without bf16 units (fp32) the budget stops the run
-#   between steps 10000 and 13500, before its cosine schedule ends. The shipped vla/assets/quart-online-10.pt
-#   is such a run: this file as it is, on an AMD EPYC (fp32), stopped by the budget at step 13500, the best
-#   validation step 13500 exported (fiftieth session, "Three tokens per chunk, with near misses counted").
+#   between steps 10000 and 14500, before its cosine schedule ends. The shipped vla/assets/quart-online-10.pt
+#   is such a run: this file as it is, on an AMD EPYC (fp32), stopped by the budget at step 14222, the best
+#   validation step 14000 exported (fifty-second session, "Near misses counted more, released"). In the
+#   fiftieth and fifty-first sessions it was the code_smoothing-0.2 run stopped at step 13500 (13500 exported).
 #   From the forty-fourth session to the forty-ninth the shipped file was the four-token run stopped at
 #   12667 (step 12000); from the fortieth to the forty-third the one stopped at 11784 (step 11500). Until
 #   then 13000 steps ("The released bar by default"), as configs/vla_quart-online-5.yaml and -1 ran until
@@ -40,7 +42,7 @@
 #   configs/vla_quart.yaml trains the baseline with the same recipe (11000 steps: its steps are dearer).
 # - compile true (since the fifty-first session): the main loop's passes through torch.compile, about 7% quicker
 #   steps on the AMD EPYC (fp32), the same validation curve step for step ("A compiled step, the cut step
-#   validated, and near misses counted more"); the shipped file was trained eagerly, before the key existed.
+#   validated, and near misses counted more"); the shipped file was trained with it.
 model:
   variant: quart-online-10
   hidden: 256
@@ -66,7 +68,7 @@ train:
   instruction_swap: 0.3
   instruction_swap_tasks: [crawl, go_avoid]
   target_shift_steps: 9
-  code_smoothing: 0.2
+  code_smoothing: 0.3
   code_neighbours: 8
   random_shift_share: 0.5
   ema_decay: 0.999

@@ -751,7 +751,7 @@ def test_start_turn_agreement_scores_the_first_turn(tmp_path):
     class AlwaysLeft:
         cfg = VLAConfig(variant="quart")
 
-        def generate(self, images, text, proprio, allowed, timings=None, latency=None, frozen=None):
+        def generate(self, images, text, proprio, allowed, timings=None, latency=None, frozen=None, prefix=None):
             left = torch.tensor(cmds.make_command("trot", wz=0.8), dtype=torch.float32)
             return vocab.encode(left.expand(images.shape[0], 1, -1))
 
