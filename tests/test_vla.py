@@ -1,6 +1,7 @@
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
 from collections import defaultdict
@@ -585,8 +586,17 @@ def test_ddp_two_cpu_processes(tmp_path):
         "train.eval_every=2",
         "train.fit_to_budget=true",  # rank 0's fitted schedule reaches every rank
     ]
-    res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
-    assert res.returncode == 0, res.stderr[-3000:]
+    # its own process group: a run that hangs is killed with both workers, and says where it was
+    proc = subprocess.Popen(
+        cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
+    try:
+        out, err = proc.communicate(timeout=300)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        out, err = proc.communicate()
+        pytest.fail(f"the DDP run hung for 300 s; its output ended:\n{out[-1500:]}\n{err[-3000:]}")
+    assert proc.returncode == 0, err[-3000:]
     assert (tmp_path / "vla_quick" / "planner.pt").exists()
     assert torch.load(tmp_path / "vla_quick" / "checkpoint.pt", weights_only=True)["schedule_steps"] == 4
 
