@@ -1,7 +1,6 @@
 """The asynchronous loop, latency models, instruction files and the main job."""
 
 import json
-import subprocess
 import sys
 
 import numpy as np
@@ -12,6 +11,7 @@ from locomotion.policy import SHIPPED_WALKER, WalkerPolicy, load_walker
 from tasks import make_task
 from tasks.latency import load_profiles, make_latency
 from tasks.loop import run_episode
+from tests.bounded import run_bounded
 
 needs_walker = pytest.mark.skipif(not SHIPPED_WALKER.is_file(), reason="no shipped walker yet")
 
@@ -152,7 +152,7 @@ def test_main_job_runs_end_to_end_on_one_episode(tmp_path):
         "--out",
         str(tmp_path),
     ]
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    res = run_bounded(cmd, tmp_path / "logs", timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
     out = json.loads(res.stdout.strip().splitlines()[-1])["planners"]
     assert set(out) == {"quart", "quart-online-10"}

@@ -3,13 +3,13 @@
 import math
 import multiprocessing as mp
 import os
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
 from tasks.parallel import run_jobs
+from tests.bounded import run_bounded
 
 
 def test_workers_return_every_result_and_exit():
@@ -53,7 +53,28 @@ def test_finished_workers_release_their_semaphores(tmp_path):
     script.write_text(WORKER_WITH_A_LOCK)
     root = str(Path(__file__).resolve().parents[1])
     env = {**os.environ, "PYTHONPATH": root + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    res = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120, env=env)
+    res = run_bounded([sys.executable, str(script)], tmp_path / "logs", timeout=120, env=env)
     assert res.returncode == 0, res.stderr[-2000:]
     assert res.stdout.strip() == "[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]"
     assert "leaked semaphore" not in res.stderr, res.stderr[-2000:]
+
+
+HANGS_IN_ITS_OWN_SESSION = """
+import subprocess, sys, time
+child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(600)"], start_new_session=True)
+print(child.pid, flush=True)
+child.wait()
+"""
+
+
+def test_a_hung_run_fails_with_its_stacks_and_leaves_no_process(tmp_path):
+    """What the torchrun test relies on: a grandchild in a session of its own (as torchrun starts
+    its workers) is found, made to dump its stack, and killed when the run overstays."""
+    script = tmp_path / "hang.py"
+    script.write_text(HANGS_IN_ITS_OWN_SESSION)
+    with pytest.raises(pytest.fail.Exception, match="ran past 5 s") as failed:
+        run_bounded([sys.executable, str(script)], tmp_path / "logs", timeout=5)
+    assert "Fatal Python error: Aborted" in str(failed.value)  # the stack dump came back
+    grandchild = int((tmp_path / "logs" / "stdout.txt").read_text().split()[0])
+    status = Path(f"/proc/{grandchild}/status")
+    assert not status.exists() or "State:\tZ" in status.read_text()  # gone (or only a zombie)

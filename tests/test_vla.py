@@ -1,8 +1,6 @@
 import json
 import math
 import os
-import signal
-import subprocess
 import sys
 from collections import defaultdict
 from dataclasses import asdict, replace
@@ -17,6 +15,7 @@ from acd import ACDConfig, ACDModel, ACDTokenizer
 from locomotion import commands as cmds
 from locomotion.config import load_config
 from locomotion.policy import SHIPPED_WALKER
+from tests.bounded import run_bounded
 from tests.test_dataset import fake_episode
 from vla.actions import ACDVocab, BinVocab
 from vla.model import FEW_ROWS, FewRowLinear, InferenceKernels, VLAConfig, VLAModel
@@ -586,17 +585,8 @@ def test_ddp_two_cpu_processes(tmp_path):
         "train.eval_every=2",
         "train.fit_to_budget=true",  # rank 0's fitted schedule reaches every rank
     ]
-    # its own process group: a run that hangs is killed with both workers, and says where it was
-    proc = subprocess.Popen(
-        cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
-    )
-    try:
-        out, err = proc.communicate(timeout=300)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        out, err = proc.communicate()
-        pytest.fail(f"the DDP run hung for 300 s; its output ended:\n{out[-1500:]}\n{err[-3000:]}")
-    assert proc.returncode == 0, err[-3000:]
+    res = run_bounded(cmd, tmp_path / "logs", timeout=180, env=env)  # a run takes ~12 s
+    assert res.returncode == 0, res.stderr[-3000:]
     assert (tmp_path / "vla_quick" / "planner.pt").exists()
     assert torch.load(tmp_path / "vla_quick" / "checkpoint.pt", weights_only=True)["schedule_steps"] == 4
 

@@ -15,6 +15,7 @@ MAE is exported to `train.export` (of the weight average, with `train.ema_decay`
 
 from __future__ import annotations
 
+import gc
 import math
 import os
 import time
@@ -673,6 +674,18 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
             Path(tc.export).write_bytes((run / "planner.pt").read_bytes())
             print(f"exported {tc.export}")
     if world > 1:
+        # End DDP without the gloo teardown deadlock. The DDP reducer holds the process group: freed
+        # last, at this function's return, it destroys the gloo group holding the GIL, and the
+        # group's destructor joins its worker thread, which may still be freeing the last
+        # barrier's work and needs the GIL for that; both then wait for good (2 of 5 loaded
+        # 2-process runs hung so; pytorch/pytorch#56297). So: every rank waits for the others
+        # (rank 0's export), the wrapper and what holds it go while the group registry still
+        # holds the group, and `destroy_process_group` then frees the group without the GIL.
+        dist.barrier()
+        net = step_loss = None
+        if tc.compile:
+            torch._dynamo.reset()  # its caches may hold the compiled wrapper
+        gc.collect()  # the wrapper's reference cycles go now, not at some later collection
         dist.destroy_process_group()
     return run
 
