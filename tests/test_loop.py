@@ -152,7 +152,7 @@ def test_main_job_runs_end_to_end_on_one_episode(tmp_path):
         "--out",
         str(tmp_path),
     ]
-    res = run_bounded(cmd, tmp_path / "logs", timeout=600)
+    res = run_bounded(cmd, tmp_path / "logs", timeout=400)
     assert res.returncode == 0, res.stderr[-2000:]
     out = json.loads(res.stdout.strip().splitlines()[-1])["planners"]
     assert set(out) == {"quart", "quart-online-10"}
