@@ -45,12 +45,25 @@ def marked(tag: str) -> list[int]:
     return found
 
 
-def signal_all(pids: list[int], sig: signal.Signals) -> None:
+def alive(pid: int) -> bool:
+    """Whether `pid` still runs: a zombie (dead, not yet reaped) or a gone process does not."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state not in ("Z", "X")
+
+
+def signal_all(pids: list[int], sig: signal.Signals, wait_s: float = 0.0) -> None:
+    """Send `sig` to each of `pids`, then wait up to `wait_s` for all of them to end."""
     for pid in pids:
         try:
             os.kill(pid, sig)
         except ProcessLookupError:
             pass
+    deadline = time.monotonic() + wait_s
+    while any(alive(pid) for pid in pids) and time.monotonic() < deadline:
+        time.sleep(0.05)
 
 
 def run_bounded(cmd: list[str], log_dir: Path, timeout: float, env: dict | None = None) -> Finished:
@@ -67,9 +80,8 @@ def run_bounded(cmd: list[str], log_dir: Path, timeout: float, env: dict | None 
             hung = False
         except subprocess.TimeoutExpired:
             hung = True
-            signal_all(marked(tag), signal.SIGABRT)  # each dumps its stack to the output
-            time.sleep(3)
-        signal_all(marked(tag), signal.SIGKILL)  # stragglers too, after a normal exit
+            signal_all(marked(tag), signal.SIGABRT, wait_s=5.0)  # each dumps its stack to the output, and ends
+        signal_all(marked(tag), signal.SIGKILL, wait_s=5.0)  # what is left, stragglers of a normal exit too
         proc.wait()
     finished = Finished(proc.returncode, out_path.read_text(), err_path.read_text())
     if hung:

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from tasks.parallel import run_jobs
-from tests.bounded import run_bounded
+from tests.bounded import alive, run_bounded
 
 
 def test_workers_return_every_result_and_exit():
@@ -76,5 +76,4 @@ def test_a_hung_run_fails_with_its_stacks_and_leaves_no_process(tmp_path):
         run_bounded([sys.executable, str(script)], tmp_path / "logs", timeout=5)
     assert "Fatal Python error: Aborted" in str(failed.value)  # the stack dump came back
     grandchild = int((tmp_path / "logs" / "stdout.txt").read_text().split()[0])
-    status = Path(f"/proc/{grandchild}/status")
-    assert not status.exists() or "State:\tZ" in status.read_text()  # gone (or only a zombie)
+    assert not alive(grandchild)  # gone, or only a zombie
