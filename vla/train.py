@@ -477,9 +477,11 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
     t0 = time.time()  # max_minutes counts from here
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
-    if world > 1 and not dist.is_initialized():
-        dist.init_process_group(backend="nccl" if tc.device.startswith("cuda") else "gloo")
     device = torch.device(f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}" if tc.device == "cuda" else tc.device)
+    if device.type == "cuda":
+        torch.cuda.set_device(device)  # NCCL's collectives, the barriers too, then run on this rank's GPU
+    if world > 1 and not dist.is_initialized():
+        dist.init_process_group(backend="nccl" if device.type == "cuda" else "gloo")
     tc = replace(tc, precision=resolve_precision(tc.precision, device))
     torch.manual_seed(tc.seed)
     torch.set_num_threads(max(1, tc.torch_threads // world))
