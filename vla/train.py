@@ -679,8 +679,8 @@ def train(cfg: VLARunConfig, resume: bool = False) -> Path:
         # End DDP without the gloo teardown deadlock. The DDP reducer holds the process group: freed
         # last, at this function's return, it destroys the gloo group holding the GIL, and the
         # group's destructor joins its worker thread, which may still be freeing the last
-        # barrier's work and needs the GIL for that; both then wait for good (2 of 5 loaded
-        # 2-process runs hung so; pytorch/pytorch#56297). So: every rank waits for the others
+        # barrier's work and needs the GIL for that; both then wait for good (3 of 40 loaded
+        # 2-process runs hung so, BENCHMARKS.md; pytorch/pytorch#56297). So: every rank waits for the others
         # (rank 0's export), the wrapper and what holds it go while the group registry still
         # holds the group, and `destroy_process_group` then frees the group without the GIL.
         dist.barrier()
